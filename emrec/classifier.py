@@ -1,0 +1,112 @@
+"""The three SVMs (section 5.2.3) and their training like OpenCV's train_auto (section 6.2.4).
+
+Per parameter type, one 7-class RBF SVM per ROI maps the ROI's parameter vector to an
+AU-combination code of Table 5.3; a third SVM maps the zero-padded AU vector (equation 5.4) to
+the emotion. scikit-learn's SVC wraps LibSVM, the library OpenCV's SVM is based on, and adds
+grouped cross-validation (no person in two folds) and a safe file format (skops).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from sklearn.exceptions import FitFailedWarning
+from sklearn.model_selection import GridSearchCV, StratifiedGroupKFold, StratifiedKFold
+from sklearn.svm import SVC
+
+from .constants import C_GRID, CV_FOLDS, GAMMA_GRID
+from .errors import DatasetError
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class TrainedSVM:
+    """One trained SVM and how its C and gamma were chosen."""
+
+    svc: SVC
+    C: float
+    gamma: float
+    selection: str  # e.g. "grid search, 10-fold cross-validation, person-grouped"
+    cv_accuracy: float | None  # mean accuracy of the chosen C, gamma over the folds
+
+    @property
+    def classes(self) -> list:
+        return self.svc.classes_.tolist()
+
+    def predict(self, X: np.ndarray) -> np.ndarray:
+        return self.svc.predict(np.atleast_2d(X))
+
+    def scores(self, X: np.ndarray) -> np.ndarray:
+        """One-vs-rest decision values, (n, n_classes) in `classes` order: higher = more likely."""
+        d = self.svc.decision_function(np.atleast_2d(X))
+        return d.reshape(len(np.atleast_2d(X)), -1)
+
+    def info(self) -> dict:
+        return {"C": self.C, "gamma": self.gamma, "selection": self.selection, "cv_accuracy": self.cv_accuracy,
+                "classes": [c if isinstance(c, str) else int(c) for c in self.classes],
+                "support_vectors": int(self.svc.support_vectors_.shape[0])}
+
+
+def _svc(C: float, gamma: float) -> SVC:
+    # decision_function_shape="ovr" gives one score per class; LibSVM itself votes one-vs-one,
+    # like OpenCV's SVM, so the predicted class is the same.
+    return SVC(kernel="rbf", C=C, gamma=gamma, decision_function_shape="ovr")
+
+
+def train_svm(
+    X: np.ndarray,
+    y: np.ndarray,
+    *,
+    groups: np.ndarray | None = None,
+    folds: int = CV_FOLDS,
+    fixed: tuple[float, float] | None = None,
+    seed: int = 0,
+    n_jobs: int | None = None,
+    name: str = "svm",
+) -> TrainedSVM:
+    """Train an RBF SVM, choosing C and gamma like train_auto: grid search with k-fold CV.
+
+    The grids are train_auto's: C = 0.1 * 5^k and gamma = 1e-5 * 15^k (constants.py). With
+    `groups` (the person of each row) the folds are person-grouped, so that the chosen C and gamma
+    are those that generalise to people not in training. Where the smallest class has fewer rows
+    than `folds` the number of folds shrinks to it; below two rows per class (or two persons), or
+    when `fixed` is given, the fixed (C, gamma) are used, as the thesis did for its small partitions.
+    """
+    X = np.asarray(X, dtype=np.float64)
+    y = np.asarray(y)
+    classes, counts = np.unique(y, return_counts=True)
+    if len(classes) < 2:
+        raise DatasetError(f"{name}: training needs at least two classes, got {classes.tolist()}")
+    k = min(folds, int(counts.min()))
+    if groups is not None:
+        k = min(k, len(np.unique(groups)))
+    if fixed is None and k < 2:
+        raise DatasetError(f"{name}: too few images per class for cross-validation; give fixed C and gamma")
+    if fixed is not None:
+        C, gamma = fixed
+        svc = _svc(C, gamma).fit(X, y)
+        return TrainedSVM(svc, C, gamma, "fixed parameters (thesis Table 6.5)", None)
+    if groups is not None:
+        cv = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
+        how = f"grid search, {k}-fold cross-validation, person-grouped"
+    else:
+        cv = StratifiedKFold(n_splits=k, shuffle=True, random_state=seed)
+        how = f"grid search, {k}-fold cross-validation"
+    if k < folds:
+        how += f" (fewer folds than {folds}: smallest class or person count)"
+        log.warning("%s: %s", name, how)
+    search = GridSearchCV(
+        _svc(1.0, 1.0), {"C": list(C_GRID), "gamma": list(GAMMA_GRID)}, cv=cv, n_jobs=n_jobs, refit=True, error_score=0.0
+    )
+    with warnings.catch_warnings():
+        # A fold lacking a class is fine for selection; sklearn warns about it.
+        warnings.simplefilter("ignore", category=UserWarning)
+        warnings.simplefilter("ignore", category=FitFailedWarning)
+        search.fit(X, y, groups=groups)
+    C, gamma = float(search.best_params_["C"]), float(search.best_params_["gamma"])
+    log.info("%s: C=%g gamma=%g (%s, CV accuracy %.3f)", name, C, gamma, how, search.best_score_)
+    return TrainedSVM(search.best_estimator_, C, gamma, how, float(search.best_score_))

@@ -1,0 +1,63 @@
+"""Numbers the thesis gives, and the few emrec chooses where the thesis is silent.
+
+Every rule of the pipeline that comes from the thesis takes its number from here,
+so that a reader can check them against the text in one place.
+"""
+
+from __future__ import annotations
+
+# --- Face acquisition (section 5.2.1) ---------------------------------------------------------
+#: Size of the normalised face, width x height ("resizes all detected faces to 270 x 300 pixels").
+FACE_WIDTH = 270
+FACE_HEIGHT = 300
+
+#: The Haar box ends at the mouth; the thesis extends it "to detect the chin as well" without a
+#: number. 10% of the box height puts eyes, nose and mouth inside the zones of Figure 5.5 on
+#: RaFD-like and taiwanese faces (eyes ~0.36, nose bottom ~0.60, mouth ~0.72 of the height);
+#: a larger value pushes the eyes across the ROI split.
+CHIN_EXTENSION = 0.10
+
+#: Smallest face (box side, input pixels) from which 270x300 is still worth making: below it
+#: the features are a few pixels wide and the result would be a guess (not in the thesis).
+MIN_FACE_SIZE = 64
+
+# --- Region segmentation (section 5.2.1, Figures 5.4-5.8) --------------------------------------
+#: ROI1 / ROI2 are split at half the face height.
+ROI_SPLIT = 0.5
+#: Permitted zones reach one third of the face height above and below the split line.
+PERMITTED_ZONE_HEIGHT = 1.0 / 3.0
+
+# --- Feature detection (section 5.2.2) ----------------------------------------------------------
+#: "Merely contours with over nine points ... are classified to facial components."
+COMPONENT_MIN_POINTS = 9
+#: "Merely contours which consist of over 40 points and which are located in the wrinkle zones
+#: are classified as wrinkles."
+WRINKLE_MIN_POINTS = 40
+#: Algorithm 3: a contour is permitted when more than half of its points lie in the zone.
+PERMITTED_SHARE = 0.5
+#: Algorithm 4: "A variance of two ensures that at least one point is found."
+MIDDLE_TOLERANCE = 2
+
+# --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
+#: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.
+DISTANCE_SCALE = 250.0
+ANGLE_SCALE = 360.0
+
+# --- SVM training (section 6.2.4, "SVM Parameters"; OpenCV's CvSVM::train_auto grids) ---------
+#: C = 0.1 * 5^k: OpenCV's default C grid (min 0.1, max 500, log step 5); Tables 6.3-6.5 hold
+#: 0.5, 62.5 and 312.5 from it.
+C_GRID = tuple(round(0.1 * 5**k, 10) for k in range(6))
+#: gamma = 1e-5 * 15^k: OpenCV's default gamma grid (min 1e-5, max 0.6, log step 15); Tables
+#: 6.3-6.5 hold 0.00225 and 0.50625 from it.
+GAMMA_GRID = tuple(round(1e-5 * 15**k, 12) for k in range(5))
+#: train_auto's default number of cross-validation folds.
+CV_FOLDS = 10
+#: Used when a training set is too small for cross-validation: the thesis trained its two smallest
+#: partitions with the parameters of partition 3 (Table 6.5, section 6.2.4).
+FIXED_PARAMETERS = {
+    "roi1_distances": (312.5, 0.50625),
+    "roi1_angles": (62.5, 0.50625),
+    "roi2_distances": (62.5, 0.50625),
+    "roi2_angles": (62.5, 0.50625),
+    "emotion": (0.5, 0.00225),
+}

@@ -1,0 +1,107 @@
+"""Model files: one versioned JSON file per model, safe to load.
+
+A user may receive a model from elsewhere, so nothing in it is pickled: the file is JSON holding
+the model's metadata and, per SVM, its scikit-learn SVC in skops format (a zip of JSON and numpy
+arrays that skops loads without running code, refusing any type not on its trusted list). A
+SHA-256 over the content catches truncated or altered files before anything is loaded.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import skops.io as sio
+
+from .classifier import TrainedSVM
+from .errors import ModelError
+
+FORMAT = "emrec-model"
+FORMAT_VERSION = 1
+
+#: The five SVMs of a model (Tables 6.3-6.5 name them ROI1 (d), ROI1 (a), ROI2 (d), ROI2 (a), Emotion).
+SVM_NAMES = ("roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion")
+
+
+@dataclass
+class EmrecModel:
+    """The trained SVMs and what they were trained on.
+
+    metadata holds at least: points (the feature-point backend), scaled (parameter scaling of
+    6.2.4), extra_combinations (the emotion SVM's ROI1 x ROI2 rows), trained_on (dataset summary).
+    """
+
+    svms: dict[str, TrainedSVM]
+    metadata: dict = field(default_factory=dict)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the model atomically: a crash leaves the old file (or none), never half a file."""
+        path = Path(path)
+        body = {
+            "format": FORMAT,
+            "format_version": FORMAT_VERSION,
+            "metadata": self.metadata,
+            "svms": {
+                name: {**svm.info(), "skops": base64.b64encode(sio.dumps(svm.svc)).decode("ascii")}
+                for name, svm in self.svms.items()
+            },
+        }
+        body["sha256"] = _digest(body)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+        try:
+            with open(tmp, "w", encoding="utf-8") as f:
+                json.dump(body, f, indent=1, sort_keys=True)
+                f.flush()
+                os.fsync(f.fileno())
+            os.replace(tmp, path)
+        finally:
+            if tmp.exists():
+                tmp.unlink()
+        return path
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "EmrecModel":
+        """Read a model file; ModelError for a missing, foreign, other-version, truncated or altered file."""
+        path = Path(path)
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ModelError(f"{path}: model file does not exist") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ModelError(f"{path}: cannot read model file ({exc})") from None
+        try:
+            body = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise ModelError(f"{path}: not a complete emrec model file (truncated or not JSON: {exc})") from None
+        if not isinstance(body, dict) or body.get("format") != FORMAT:
+            raise ModelError(f"{path}: not an emrec model file")
+        version = body.get("format_version")
+        if version != FORMAT_VERSION:
+            raise ModelError(
+                f"{path}: model file format version {version}; this emrec reads version {FORMAT_VERSION}. "
+                "Retrain the model with this emrec (emrec train DATA --out MODEL)."
+            )
+        stored = body.pop("sha256", None)
+        if stored != _digest(body):
+            raise ModelError(f"{path}: model file content does not match its checksum (altered or damaged)")
+        missing = [n for n in SVM_NAMES if n not in body.get("svms", {})]
+        if missing:
+            raise ModelError(f"{path}: model file lacks the SVMs {missing}")
+        svms = {}
+        for name, entry in body["svms"].items():
+            try:
+                svc = sio.loads(base64.b64decode(entry["skops"]))  # trusted=None: only skops's safe default types
+            except Exception as exc:  # skops raises several types for untrusted or broken content
+                raise ModelError(f"{path}: SVM {name!r} cannot be loaded safely ({exc})") from None
+            svms[name] = TrainedSVM(svc, entry["C"], entry["gamma"], entry["selection"], entry["cv_accuracy"])
+        return cls(svms, body.get("metadata", {}))
+
+
+def _digest(body: dict) -> str:
+    canonical = json.dumps(body, sort_keys=True, separators=(",", ":")).encode("utf-8")
+    return hashlib.sha256(canonical).hexdigest()

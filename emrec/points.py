@@ -1,0 +1,131 @@
+"""The 19 MPEG-4 feature points (section 5.2.2, Figures 5.9, 5.10; Algorithm 4, equation 5.1).
+
+MPEG-4 names sides from the person's view: odd numbers are the person's left (the image's
+right), even numbers the person's right. Eye corners: 3.7 / 3.11 outer / inner corner of the left
+eye, 3.12 / 3.8 outer / inner corner of the right eye.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .constants import MIDDLE_TOLERANCE
+from .contours import ContourResult
+from .errors import STEP_FEATURE_DETECTION, StepError
+
+#: The 19 points of the thesis, in MPEG-4 numbering.
+POINT_IDS: tuple[str, ...] = (
+    "4.1", "4.2", "4.3", "4.4", "4.5", "4.6",  # brows: inner, middle (top), outer; left odd, right even
+    "3.1", "3.2", "3.3", "3.4",  # eyelids: top left, top right, bottom left, bottom right
+    "3.7", "3.8", "3.11", "3.12",  # eye corners: left outer, right inner, left inner, right outer
+    "8.1", "8.2", "8.3", "8.4",  # mouth: upper lip middle, lower lip middle, left corner, right corner
+    "9.15",  # nose: bottom of the nose, in the middle
+)
+ROI1_POINTS = POINT_IDS[:14]
+ROI2_POINTS = POINT_IDS[14:]
+
+
+@dataclass(frozen=True)
+class FeaturePoints:
+    """The 19 points in face pixels (270x300), keyed by MPEG-4 id."""
+
+    coords: dict[str, tuple[float, float]]
+
+    def __getitem__(self, point_id: str) -> np.ndarray:
+        return np.asarray(self.coords[point_id], dtype=np.float64)
+
+    def as_array(self) -> np.ndarray:
+        """(19, 2) array in POINT_IDS order."""
+        return np.array([self.coords[i] for i in POINT_IDS], dtype=np.float64)
+
+    @classmethod
+    def from_array(cls, array: np.ndarray) -> "FeaturePoints":
+        a = np.asarray(array, dtype=np.float64).reshape(len(POINT_IDS), 2)
+        return cls({pid: (float(x), float(y)) for pid, (x, y) in zip(POINT_IDS, a)})
+
+
+def middle_extreme(points: np.ndarray, x_middle: float, upper: bool, tolerance: float = MIDDLE_TOLERANCE) -> np.ndarray:
+    """Algorithm 4 generalised: the upper- (or lower-) most point within `tolerance` of x_middle.
+
+    Where no point lies within the tolerance (a gap in the contour) the tolerance widens to the
+    nearest points, so that a point is always found, as the thesis intends ("ensures that at
+    least one point is found").
+    """
+    dx = np.abs(points[:, 0] - x_middle)
+    band = points[dx <= max(tolerance, dx.min())]
+    return band[np.argmin(band[:, 1])] if upper else band[np.argmax(band[:, 1])]
+
+
+def _horizontal_extremes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Leftmost and rightmost points of a component (image x), the mean y where several tie."""
+    xs = points[:, 0]
+    left = points[xs == xs.min()]
+    right = points[xs == xs.max()]
+    return np.array([xs.min(), left[:, 1].mean()]), np.array([xs.max(), right[:, 1].mean()])
+
+
+#: How far above and below the corner line an eyelid may lie, in eye widths (wide-open eyes reach ~0.35).
+EYE_OPENING = 0.45
+#: How far from the lip line a mouth corner may lie, face pixels: smile folds run beyond the corners
+#: at other heights (section 6.2.3, "the left wrinkle ... stretches to the sides of the mouth").
+MOUTH_CORNER_BAND = 14
+#: How far from the lip line the lips may lie, in mouth widths (a dropped jaw opens ~0.7 widths);
+#: chin folds lie further down and were the thesis's lost lower lip.
+MOUTH_OPENING = 0.7
+
+
+def _near_line(points: np.ndarray, y: float, reach: float) -> np.ndarray:
+    """The points within `reach` rows of the row y; all points if none are."""
+    near = points[np.abs(points[:, 1] - y) <= reach]
+    return near if len(near) else points
+
+
+def _densest_row(points: np.ndarray) -> float:
+    """The row holding most of the points (smoothed over 5 rows): the mouth's lip line."""
+    ys = points[:, 1].astype(int)
+    counts = np.bincount(ys - ys.min())
+    smooth = np.convolve(counts, np.ones(5), mode="same")
+    return float(ys.min() + int(np.argmax(smooth)))
+
+
+def contour_points(result: ContourResult) -> FeaturePoints:
+    """Locate the 19 points on the components of the contour step.
+
+    Raises StepError (feature detection) naming each component that has no contour.
+    """
+    missing = [name.replace("_", " ") for name, pts in result.components.items() if len(pts) == 0]
+    if missing:
+        raise StepError(STEP_FEATURE_DETECTION, "no contour found for the " + ", ".join(missing))
+    c = result.components
+    p: dict[str, np.ndarray] = {}
+    # Brows: the outer and inner ends, then the top at the middle (Algorithm 4 and equation 5.1:
+    # 4.4.x = (4.2.x + 4.6.x) / 2, not the brow's highest point, which in sad faces is the inner end).
+    p["4.6"], p["4.2"] = _horizontal_extremes(c["right_brow"])
+    p["4.1"], p["4.5"] = _horizontal_extremes(c["left_brow"])
+    p["4.4"] = middle_extreme(c["right_brow"], (p["4.2"][0] + p["4.6"][0]) / 2, upper=True)
+    p["4.3"] = middle_extreme(c["left_brow"], (p["4.1"][0] + p["4.5"][0]) / 2, upper=True)
+    # Eyes: the corners, then the lids above and below the middle of the corners.
+    p["3.12"], p["3.8"] = _horizontal_extremes(c["right_eye"])
+    p["3.11"], p["3.7"] = _horizontal_extremes(c["left_eye"])
+    for top, bottom, inner, outer, eye in (("3.2", "3.4", "3.8", "3.12", "right_eye"), ("3.1", "3.3", "3.11", "3.7", "left_eye")):
+        mid = (p[inner][0] + p[outer][0]) / 2
+        # The lids lie within EYE_OPENING eye widths of the corner line: what is further away is
+        # the brow's underside or an under-eye fold (the thesis's error on point 3.3, 6.2.3).
+        reach = EYE_OPENING * abs(p[inner][0] - p[outer][0])
+        lids = _near_line(c[eye], (p[inner][1] + p[outer][1]) / 2, reach)
+        p[top] = middle_extreme(lids, mid, upper=True)
+        p[bottom] = middle_extreme(lids, mid, upper=False)
+    # Mouth: the corners on the lip line, then the upper and lower lip in the middle of the corners.
+    mouth = c["mouth"]
+    lip_line = _densest_row(mouth)
+    corner_band = _near_line(mouth, lip_line, MOUTH_CORNER_BAND)
+    p["8.4"], p["8.3"] = _horizontal_extremes(corner_band)
+    mid = (p["8.3"][0] + p["8.4"][0]) / 2
+    lips = _near_line(mouth, lip_line, MOUTH_OPENING * abs(p["8.3"][0] - p["8.4"][0]))
+    p["8.1"] = middle_extreme(lips, mid, upper=True)
+    p["8.2"] = middle_extreme(lips, mid, upper=False)
+    # Nose: the lowest point of the nose component near the mouth's middle line.
+    p["9.15"] = middle_extreme(c["nose"], mid, upper=False, tolerance=6)
+    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})

@@ -1,0 +1,408 @@
+"""The facade every interface shares: Recognizer.recognize(image) -> Result, Recognizer.train(dataset).
+
+The stages of Figure 5.1, in order: acquisition -> regions -> contours -> points -> parameters ->
+AU recognition (two SVMs per parameter type) -> emotion interpretation (third SVM).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from . import facs
+from .acquisition import DetectorOptions, Face, acquire_face
+from .classifier import TrainedSVM, train_svm
+from .constants import FIXED_PARAMETERS
+from .contours import ContourResult, EdgeOptions, detect_contours
+from .datasets import Dataset, Sample, group_labels
+from .errors import STEP_CLASSIFICATION, DatasetError, EmrecError, ModelError, StepError
+from .evaluation import FAILED, Evaluation, evaluate
+from .imageio import ImageInput, load
+from .model import EmrecModel
+from .parameters import PARAMETER_TYPES, ROIS, Parameters, extract_parameters
+from .points import POINT_IDS, FeaturePoints, contour_points
+
+log = logging.getLogger("emrec")
+
+#: The shipped default model (trained on all of the taiwanese set, see README).
+DEFAULT_MODEL = "default_model.json"
+
+
+def default_model_path() -> Path:
+    return Path(str(resources.files("emrec") / "data" / DEFAULT_MODEL))
+
+
+def sample_image_path() -> Path:
+    """The shipped sample image (Face Research Lab London Set, CC BY 4.0)."""
+    return Path(str(resources.files("emrec") / "data" / "sample_london_happy.jpg"))
+
+
+@dataclass(frozen=True)
+class Analysis:
+    """Every intermediate result of one face, from the input image to the parameters."""
+
+    image: np.ndarray
+    face: Face
+    contours: ContourResult
+    points: FeaturePoints
+    parameters: Parameters
+    timings: dict[str, float]  # milliseconds per stage
+
+
+@dataclass(frozen=True)
+class Classification:
+    """What the SVMs made of one face's parameters, per parameter type."""
+
+    au_codes: dict[str, dict[str, int]]  # {type: {roi: code}}
+    emotions: dict[str, str]  # {type: emotion}
+    scores: dict[str, dict[str, dict]]  # {type: {"roi1"|"roi2"|"emotion": {class: score}}}
+
+
+@dataclass(frozen=True)
+class Result:
+    """The recognition of one image. JSON via to_dict() / to_json().
+
+    emotion is the emotion by distance parameters, the one the thesis publishes (appendix E.2);
+    emotion_by_angles the angle parameters' answer. Points are in input-image pixels, keyed by
+    MPEG-4 id; points_face in the 270x300 normalised face.
+    """
+
+    source: str | None
+    face: dict
+    faces: list[list[int]]
+    points: dict[str, list[float]]
+    points_face: dict[str, list[float]]
+    wrinkles: dict[str, int]
+    distances: dict[str, float]
+    angles: dict[str, float]
+    au_codes: dict[str, dict[str, int]]
+    emotion: str
+    emotion_by_angles: str
+    scores: dict[str, dict[str, dict]]
+    timings_ms: dict[str, float]
+    steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in (
+            "source", "emotion", "emotion_by_angles", "au_codes", "face", "faces", "points", "points_face",
+            "wrinkles", "distances", "angles", "scores", "timings_ms")}
+        d["aus"] = {kind: {roi: list(facs.code_aus(code)) for roi, code in codes.items()} for kind, codes in self.au_codes.items()}
+        return d
+
+    def to_json(self, **kwargs) -> str:
+        return json.dumps(self.to_dict(), **kwargs)
+
+
+@dataclass(frozen=True)
+class TrainingReport:
+    n_images: int
+    n_failed: int
+    failures: list[dict]
+    unlabelled: list[dict]
+    svms: dict[str, dict]
+    seconds: float
+
+
+@dataclass(frozen=True)
+class EvaluationReport:
+    """Evaluation of a model on a labelled set: one Evaluation per parameter type, plus the ROI SVMs'
+    AU accuracy (section "SVM Classification")."""
+
+    evaluations: dict[str, Evaluation]
+    roi_accuracy: dict[str, dict[str, float]]
+    failures: list[dict]
+    unlabelled: list[dict]
+    seconds: float
+    n_images: int
+
+    def to_dict(self) -> dict:
+        return {
+            "n_images": self.n_images, "seconds": self.seconds,
+            "accuracy": {k: e.accuracy for k, e in self.evaluations.items()},
+            "roi_accuracy": self.roi_accuracy,
+            "evaluations": {k: e.to_dict() for k, e in self.evaluations.items()},
+            "failures": self.failures, "unlabelled": self.unlabelled,
+        }
+
+
+def _ms(t0: float) -> float:
+    return round((time.perf_counter() - t0) * 1000.0, 3)
+
+
+class Recognizer:
+    """The emotion recognition system of the thesis.
+
+    Parameters
+    ----------
+    model : "default", None, a path or an EmrecModel
+        "default" loads the model shipped inside the package; None starts untrained (train() first).
+    detector : DetectorOptions of the Haar face detection.
+    edges : EdgeOptions of the Canny step.
+    adaptive_lines : place the brow/eye and nose/mouth division lines at this face's gaps
+        (False: the thesis's fixed half-zone lines).
+    """
+
+    def __init__(
+        self,
+        model: str | os.PathLike | EmrecModel | None = "default",
+        *,
+        detector: DetectorOptions = DetectorOptions(),
+        edges: EdgeOptions = EdgeOptions(),
+        adaptive_lines: bool = True,
+    ):
+        if isinstance(model, EmrecModel) or model is None:
+            self.model = model
+        elif isinstance(model, str) and model == "default":
+            path = default_model_path()
+            if not path.exists():
+                raise ModelError(f"the default model {path} is missing from this installation; train one with 'emrec train'")
+            self.model = EmrecModel.load(path)
+        else:
+            self.model = EmrecModel.load(model)
+        self.detector = detector
+        self.edges = edges
+        self.adaptive_lines = adaptive_lines
+
+    # --- feature extraction (sections 5.2.1, 5.2.2) ---------------------------------------------
+
+    def analyse(self, image: ImageInput) -> Analysis:
+        """Run the pipeline up to the parameters. Raises StepError naming the step (and file)."""
+        source = os.fspath(image) if isinstance(image, (str, os.PathLike)) else None
+        try:
+            timings: dict[str, float] = {}
+            t = time.perf_counter()
+            img, source = load(image)
+            timings["read"] = _ms(t)
+            t = time.perf_counter()
+            face = acquire_face(img, self.detector)
+            timings["face_acquisition"] = _ms(t)
+            t = time.perf_counter()
+            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+            timings["contours"] = _ms(t)
+            t = time.perf_counter()
+            points = contour_points(contours)
+            timings["feature_points"] = _ms(t)
+            t = time.perf_counter()
+            parameters = extract_parameters(points, contours.wrinkles)
+            timings["parameters"] = _ms(t)
+        except StepError as exc:
+            raise exc.with_source(source) if source and not exc.source else exc
+        return Analysis(img, face, contours, points, parameters, timings)
+
+    def parameters(self, image: ImageInput) -> Parameters:
+        return self.analyse(image).parameters
+
+    # --- classification (section 5.2.3) ---------------------------------------------------------
+
+    def _require_model(self) -> EmrecModel:
+        if self.model is None:
+            raise ModelError("no model: train one first (Recognizer.train or 'emrec train')")
+        return self.model
+
+    def classify(self, parameters: Parameters) -> Classification:
+        """AU codes per ROI and the emotion, for distance and for angle parameters."""
+        model = self._require_model()
+        scaled = model.metadata.get("scaled", True)
+        au_codes, emotions, scores = {}, {}, {}
+        emotion_svm = model.svms["emotion"]
+        for kind in PARAMETER_TYPES:
+            au_codes[kind], scores[kind] = {}, {}
+            for roi in ROIS:
+                svm = model.svms[f"{roi}_{kind}"]
+                x = parameters.vector(kind, roi, scaled=scaled)
+                au_codes[kind][roi] = int(svm.predict(x)[0])
+                scores[kind][roi] = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(x)[0])}
+            v = facs.au_vector(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
+            emotions[kind] = str(emotion_svm.predict(v)[0])
+            scores[kind]["emotion"] = {str(c): round(float(s), 4) for c, s in zip(emotion_svm.classes, emotion_svm.scores(v)[0])}
+        return Classification(au_codes, emotions, scores)
+
+    def recognize(self, image: ImageInput, *, steps: bool = False) -> Result:
+        """Recognise the emotion of the closest face (Algorithm 2) in an image or image file.
+
+        Raises StepError naming the failed step and the file; ModelError without a model.
+        With steps=True the Result carries the image of every step (the detailed view).
+        """
+        t0 = time.perf_counter()
+        a = self.analyse(image)
+        t = time.perf_counter()
+        try:
+            c = self.classify(a.parameters)
+        except EmrecError:
+            raise
+        except Exception as exc:  # a model whose SVMs don't fit these parameters
+            raise StepError(STEP_CLASSIFICATION, str(exc), a_source(image)) from exc
+        timings = dict(a.timings, classification=_ms(t))
+        timings["total"] = _ms(t0)
+        pts_face = a.points.as_array()
+        pts_input = a.face.to_input(pts_face)
+        step_imgs = None
+        if steps:
+            from .steps import step_images
+
+            step_imgs = step_images(a.image, a.face, a.contours, a.points)
+        return Result(
+            source=a_source(image),
+            face={"box": a.face.box.to_list(), "extended_box": a.face.extended_box.to_list()},
+            faces=[b.to_list() for b in a.face.faces],
+            points={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_input)},
+            points_face={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_face)},
+            wrinkles=dict(a.contours.wrinkles),
+            distances={k: round(v, 3) for k, v in a.parameters.as_dict()["distances"].items()},
+            angles={k: round(v, 3) for k, v in a.parameters.as_dict()["angles"].items()},
+            au_codes=c.au_codes,
+            emotion=c.emotions["distances"],
+            emotion_by_angles=c.emotions["angles"],
+            scores=c.scores,
+            timings_ms=timings,
+            steps=step_imgs,
+        )
+
+    # --- training and evaluation (section 6.2.1) ------------------------------------------------
+
+    def extract_all(
+        self, samples: Iterable[Sample], progress: Callable[[Iterable], Iterable] | None = None
+    ) -> Iterator[tuple[Sample, Parameters | StepError]]:
+        """Parameters of each sample, or the StepError that stopped it (never raised)."""
+        items = list(samples)
+        for sample in progress(items) if progress else items:
+            try:
+                params = self.parameters(sample.path)
+                log.debug("%s: face found, wrinkles %s", sample.path, params.values["distances"]["roi1"][-1])
+                yield sample, params
+            except StepError as exc:
+                log.info("%s", exc)
+                yield sample, exc
+
+    def train(
+        self,
+        dataset: Dataset,
+        *,
+        grouped: bool = False,
+        folds: int = 10,
+        seed: int = 0,
+        extra_combinations: bool = True,
+        scaled: bool = True,
+        fixed_parameters: bool = False,
+        n_jobs: int | None = None,
+        progress: Callable[[Iterable], Iterable] | None = None,
+        features: dict[str, Parameters] | None = None,
+    ) -> TrainingReport:
+        """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3).
+
+        grouped : person-grouped cross-validation folds (needs the person of every image).
+        fixed_parameters : skip the grid search and use the thesis's Table 6.5 values.
+        features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
+        Images where a step fails are left out of training and listed in the report.
+        """
+        t0 = time.perf_counter()
+        samples = list(dataset.samples)
+        missing = [e for e in facs.EMOTIONS if e not in {s.emotion for s in samples}]
+        if missing:
+            raise DatasetError(f"training needs images of all seven emotions; none of: {', '.join(missing)}")
+        rows: list[tuple[Sample, Parameters]] = []
+        failures = []
+        todo = [s for s in samples if not features or s.path not in features]
+        extracted = dict(self.extract_all(todo, progress))
+        for s in samples:
+            p = features[s.path] if features and s.path in features else extracted[s]
+            if isinstance(p, StepError):
+                failures.append(p.to_dict())
+            else:
+                rows.append((s, p))
+        if not rows:
+            raise DatasetError("no training image got through feature extraction")
+        got = {s.emotion for s, _ in rows}
+        lost = [e for e in facs.EMOTIONS if e not in got]
+        if lost:
+            raise DatasetError(f"after feature extraction no image of: {', '.join(lost)} is left to train on")
+        emotions = np.array([s.emotion for s, _ in rows])
+        groups = np.array(group_labels([s for s, _ in rows])) if grouped else None
+        svms: dict[str, TrainedSVM] = {}
+        for kind in PARAMETER_TYPES:
+            for roi in ROIS:
+                name = f"{roi}_{kind}"
+                codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
+                X = np.vstack([p.vector(kind, roi, scaled=scaled) for _, p in rows])
+                y = np.array([codes[e] for e in emotions])
+                svms[name] = self._fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters)
+        X, labels = facs.emotion_training_table(extra_combinations)
+        svms["emotion"] = self._fit("emotion", X, np.array(labels), None, folds, seed, n_jobs, fixed_parameters)
+        counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
+        self.model = EmrecModel(svms, {
+            "emrec_format": "contour points, thesis parameters",
+            "points": "contour",
+            "scaled": scaled,
+            "extra_combinations": extra_combinations,
+            "adaptive_lines": self.adaptive_lines,
+            "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
+                           "n_failed": len(failures), "per_emotion": counts,
+                           "n_persons": len({s.subject for s, _ in rows if s.subject})},
+            "cross_validation": {"folds": folds, "grouped": grouped, "seed": seed},
+            "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        })
+        return TrainingReport(len(rows), len(failures), failures,
+                              [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
+                              {n: s.info() for n, s in svms.items()}, round(time.perf_counter() - t0, 3))
+
+    @staticmethod
+    def _fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters) -> TrainedSVM:
+        fixed = FIXED_PARAMETERS[name] if fixed_parameters else None
+        _, counts = np.unique(y, return_counts=True)
+        if fixed is None and counts.min() < 2:
+            log.warning("%s: fewer than 2 images in a class; using the thesis's fixed C and gamma (Table 6.5)", name)
+            fixed = FIXED_PARAMETERS[name]
+        if fixed is None and groups is not None and len(np.unique(groups)) < 2:
+            log.warning("%s: one person only; person-grouped folds impossible, using fixed C and gamma", name)
+            fixed = FIXED_PARAMETERS[name]
+        return train_svm(X, y, groups=groups, folds=folds, fixed=fixed, seed=seed, n_jobs=n_jobs, name=name)
+
+    def evaluate(
+        self,
+        dataset: Dataset,
+        *,
+        progress: Callable[[Iterable], Iterable] | None = None,
+        features: dict[str, Parameters] | None = None,
+    ) -> EvaluationReport:
+        """The evaluation mode of Figure 6.4: recognise every image, compare with its label.
+
+        Images where a step fails are scored as errors (the "failed" column), never dropped.
+        """
+        t0 = time.perf_counter()
+        samples = list(dataset.samples)
+        todo = [s for s in samples if not features or s.path not in features]
+        extracted = dict(self.extract_all(todo, progress))
+        truth, predicted = [], {k: [] for k in PARAMETER_TYPES}
+        roi_hits = {k: {r: 0 for r in ROIS} for k in PARAMETER_TYPES}
+        failures = []
+        for s in samples:
+            p = features[s.path] if features and s.path in features else extracted[s]
+            truth.append(s.emotion)
+            if isinstance(p, StepError):
+                failures.append(p.to_dict())
+                for k in PARAMETER_TYPES:
+                    predicted[k].append(FAILED)
+                continue
+            c = self.classify(p)
+            for k in PARAMETER_TYPES:
+                predicted[k].append(c.emotions[k])
+                roi_hits[k]["roi1"] += c.au_codes[k]["roi1"] == facs.ROI1_CODES[s.emotion]
+                roi_hits[k]["roi2"] += c.au_codes[k]["roi2"] == facs.ROI2_CODES[s.emotion]
+        n = len(samples)
+        evaluations = {k: evaluate(truth, predicted[k]) for k in PARAMETER_TYPES}
+        roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in PARAMETER_TYPES}
+        return EvaluationReport(evaluations, roi_accuracy, failures,
+                                [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
+                                round(time.perf_counter() - t0, 3), n)
+
+
+def a_source(image: ImageInput) -> str | None:
+    return os.fspath(image) if isinstance(image, (str, os.PathLike)) else None

@@ -1,0 +1,141 @@
+"""Region segmentation (section 5.2.1, Figures 5.2-5.8): the two ROIs, their permitted zones,
+the component zones and the wrinkle zones, as rectangles of the 270x300 face.
+
+Left and right are the person's, as in MPEG-4 and the thesis: the person's right eye is on the
+left of the image.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from .constants import FACE_HEIGHT, FACE_WIDTH, PERMITTED_ZONE_HEIGHT, ROI_SPLIT
+
+#: Horizontal extent of the permitted zones, as shares of the face width. The thesis's zones span
+#: the face; limiting them keeps the face outline, ears and hair at the temples out (the outline
+#: otherwise becomes the outer brow or eye corner). The eyes and brows of a Haar box lie within
+#: 10%-90% of its width, nose and mouth within 22%-78%.
+ROI1_X = (0.11, 0.89)
+ROI2_X = (0.20, 0.80)
+
+#: Wrinkle zones (Figure 5.8), shares of the face width and height: between the brows (vertical
+#: frown lines of AU4/AU9) and beside the nose down to the mouth corners (nasolabial furrows of
+#: AU6/AU9/AU10). The thesis gives no numbers; these frame those furrows on a Haar-normalised face
+#: and stay clear of the eyes, the nose's own outline and the lips.
+BROW_WRINKLE_ZONE = (0.43, 0.57, 0.20, 0.36)  # x0, x1, y0, y1
+NASOLABIAL_ZONES = ((0.22, 0.36, 0.54, 0.72), (0.64, 0.78, 0.54, 0.72))
+
+
+@dataclass(frozen=True)
+class Rect:
+    """A rectangle in face pixels: x, y of the top-left corner, width and height."""
+
+    x: float
+    y: float
+    w: float
+    h: float
+
+    @property
+    def x1(self) -> float:
+        return self.x + self.w
+
+    @property
+    def y1(self) -> float:
+        return self.y + self.h
+
+    def contains(self, points: np.ndarray) -> np.ndarray:
+        """Boolean mask of the (N, 2) points inside, borders included (Algorithm 3's test)."""
+        p = np.asarray(points).reshape(-1, 2)
+        return (p[:, 0] >= self.x) & (p[:, 0] <= self.x1) & (p[:, 1] >= self.y) & (p[:, 1] <= self.y1)
+
+    def as_int(self) -> tuple[int, int, int, int]:
+        return int(round(self.x)), int(round(self.y)), int(round(self.w)), int(round(self.h))
+
+
+#: Component names of ROI1 and ROI2, as used by the feature points (Algorithm 4).
+ROI1_COMPONENTS = ("right_brow", "left_brow", "right_eye", "left_eye")
+ROI2_COMPONENTS = ("nose", "mouth")
+
+
+@dataclass(frozen=True)
+class Regions:
+    """Every zone of Figures 5.4-5.8 for one normalised face.
+
+    roi1, roi2 : the upper and lower half of the face (Figures 5.2, 5.3).
+    permitted : {"roi1": zone of brows and eyes, "roi2": zone of nose and mouth} (Figure 5.4).
+    components : the permitted zones split at half height and at the vertical centre (Figures 5.6, 5.7).
+    wrinkles : {"roi1": (between the brows,), "roi2": (beside the nose, both sides)} (Figure 5.8).
+    """
+
+    split_y: float
+    centre_x: float
+    roi1: Rect
+    roi2: Rect
+    permitted: dict[str, Rect]
+    components: dict[str, Rect]
+    wrinkles: dict[str, tuple[Rect, ...]]
+    brow_eye_y: float
+    nose_mouth_y: float
+
+    def with_lines(self, brow_eye_y: float, nose_mouth_y: float) -> "Regions":
+        """The same regions with the brow / eye and nose / mouth division lines moved."""
+        c = dict(self.components)
+        for name in ("right_brow", "left_brow"):
+            r = c[name]
+            c[name] = Rect(r.x, r.y, r.w, brow_eye_y - r.y)
+        for name in ("right_eye", "left_eye"):
+            r = c[name]
+            c[name] = Rect(r.x, brow_eye_y, r.w, r.y1 - brow_eye_y)
+        n, m = c["nose"], c["mouth"]
+        c["nose"] = Rect(n.x, n.y, n.w, nose_mouth_y - n.y)
+        c["mouth"] = Rect(m.x, nose_mouth_y, m.w, m.y1 - nose_mouth_y)
+        return replace(self, components=c, brow_eye_y=brow_eye_y, nose_mouth_y=nose_mouth_y)
+
+
+def _zone(x0: float, x1: float, y0: float, y1: float) -> Rect:
+    return Rect(x0 * FACE_WIDTH, y0 * FACE_HEIGHT, (x1 - x0) * FACE_WIDTH, (y1 - y0) * FACE_HEIGHT)
+
+
+def segment_regions() -> Regions:
+    """The zones of section 5.2.1 for a 270x300 face (model-based, da Vinci proportions).
+
+    The face is split at half height; the permitted zones reach a third of the face height
+    above and below that line; each zone is divided at half its height (brows above eyes, nose
+    above mouth) and at the vertical centre (the person's right on the image's left).
+    """
+    split = ROI_SPLIT * FACE_HEIGHT
+    reach = PERMITTED_ZONE_HEIGHT * FACE_HEIGHT
+    centre = FACE_WIDTH / 2.0
+    top, bottom = split - reach, split + reach
+    brow_eye = (top + split) / 2.0
+    nose_mouth = (split + bottom) / 2.0
+    x0, x1 = ROI1_X[0] * FACE_WIDTH, ROI1_X[1] * FACE_WIDTH
+    u0, u1 = ROI2_X[0] * FACE_WIDTH, ROI2_X[1] * FACE_WIDTH
+    components = {
+        "right_brow": Rect(x0, top, centre - x0, brow_eye - top),
+        "left_brow": Rect(centre, top, x1 - centre, brow_eye - top),
+        "right_eye": Rect(x0, brow_eye, centre - x0, split - brow_eye),
+        "left_eye": Rect(centre, brow_eye, x1 - centre, split - brow_eye),
+        "nose": Rect(u0, split, u1 - u0, nose_mouth - split),
+        "mouth": Rect(u0, nose_mouth, u1 - u0, bottom - nose_mouth),
+    }
+    return Regions(
+        split_y=split,
+        centre_x=centre,
+        roi1=Rect(0, 0, FACE_WIDTH, split),
+        roi2=Rect(0, split, FACE_WIDTH, FACE_HEIGHT - split),
+        permitted={"roi1": Rect(x0, top, x1 - x0, split - top), "roi2": Rect(u0, split, u1 - u0, bottom - split)},
+        components=components,
+        wrinkles={
+            "roi1": (_zone(*BROW_WRINKLE_ZONE),),
+            "roi2": tuple(_zone(*z) for z in NASOLABIAL_ZONES),
+        },
+        brow_eye_y=brow_eye,
+        nose_mouth_y=nose_mouth,
+    )
+
+
+#: The zones depend only on the fixed face size, so one instance serves every face.
+REGIONS = segment_regions()

@@ -1,0 +1,120 @@
+"""Images of every step (the GUI's detailed view, section 5.3, and the thesis's output folder).
+
+Colours follow Figures 5.17 and 5.18: upper components purple, lower components blue, wrinkles
+yellow in orange wrinkle zones, the division line red, contours not used green.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .acquisition import Face
+from .contours import ContourResult
+from .imageio import write_image_atomic
+from .points import FeaturePoints
+from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect
+
+PURPLE, BLUE, YELLOW, ORANGE, RED, GREEN, WHITE, CYAN = (
+    (200, 60, 160), (230, 120, 20), (0, 230, 255), (0, 140, 255), (0, 0, 255), (0, 200, 0), (255, 255, 255), (255, 255, 0),
+)
+
+#: File names of the step images, in pipeline order.
+STEP_NAMES = (
+    "01_input", "02_face_detection", "03_roi1", "03_roi2", "04_canny_closing_roi1", "04_canny_closing_roi2",
+    "05_contours_roi1", "05_contours_roi2", "06_permitted_roi1", "06_permitted_roi2",
+    "07_components_wrinkles_roi1", "07_components_wrinkles_roi2", "08_feature_points",
+)
+
+
+def _rect(img: np.ndarray, r: Rect, colour, thickness: int = 1, dy: float = 0) -> None:
+    x, y, w, h = r.as_int()
+    cv2.rectangle(img, (x, int(y - dy)), (x + w, int(y - dy) + h), colour, thickness)
+
+
+def _bgr(grey: np.ndarray) -> np.ndarray:
+    return cv2.cvtColor(grey, cv2.COLOR_GRAY2BGR)
+
+
+def _draw(img: np.ndarray, contours, colour, dy: int = 0) -> None:
+    for c in contours:
+        cv2.polylines(img, [(c - np.array([0, dy])).reshape(-1, 1, 2).astype(np.int32)], False, colour, 1)
+
+
+def face_detection_image(image: np.ndarray, face: Face) -> np.ndarray:
+    """The input with every detected face (thin) and the chosen, chin-extended face (thick)."""
+    out = image.copy()
+    t = max(1, image.shape[1] // 400)
+    for b in face.faces:
+        cv2.rectangle(out, (b.x, b.y), (b.x + b.w, b.y + b.h), CYAN, t)
+    b, e = face.box, face.extended_box
+    cv2.rectangle(out, (b.x, b.y), (b.x + b.w, b.y + b.h), GREEN, 2 * t)
+    cv2.rectangle(out, (e.x, e.y), (e.x + e.w, e.y + e.h), RED, t)
+    return out
+
+
+def draw_points(img: np.ndarray, points: FeaturePoints, labels: bool = True) -> np.ndarray:
+    out = img.copy()
+    r = max(2, img.shape[1] // 135)
+    for pid, (x, y) in points.coords.items():
+        cv2.circle(out, (int(round(x)), int(round(y))), r, RED, -1)
+        if labels:
+            cv2.putText(out, pid, (int(x) + r + 1, int(y) - r), cv2.FONT_HERSHEY_PLAIN, 0.7 * r / 2, YELLOW, 1, cv2.LINE_AA)
+    return out
+
+
+def step_images(
+    image: np.ndarray,
+    face: Face,
+    contours: ContourResult | None,
+    points: FeaturePoints | None,
+) -> dict[str, np.ndarray]:
+    """Every step's image as {name: BGR array}; steps not reached (a failed image) are left out."""
+    out = {"01_input": image, "02_face_detection": face_detection_image(image, face)}
+    regions = contours.regions if contours is not None else REGIONS
+    split = int(round(regions.split_y))
+    halves = {"roi1": (face.grey[:split], 0), "roi2": (face.grey[split:], split)}
+    for roi, (grey, dy) in halves.items():
+        out[f"03_{roi}"] = _bgr(grey)
+    if contours is None:
+        return out
+    for roi, (grey, dy) in halves.items():
+        out[f"04_canny_closing_{roi}"] = _bgr(contours.edges[roi])
+        img = _bgr(grey)
+        _draw(img, contours.contours[roi], GREEN, dy)
+        out[f"05_contours_{roi}"] = img
+        img = _bgr(grey)
+        _draw(img, contours.contours[roi], GREEN, dy)
+        _draw(img, contours.permitted[roi], PURPLE, dy)
+        _rect(img, regions.permitted[roi], RED, 1, dy)
+        out[f"06_permitted_{roi}"] = img
+        img = _bgr(grey)
+        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
+            upper = name.endswith("brow") or name == "nose"
+            pts = contours.components[name]
+            for x, y in pts:
+                img[int(y) - dy, int(x)] = PURPLE if upper else BLUE
+        for z in regions.wrinkles[roi]:
+            _rect(img, z, ORANGE, 1, dy)
+        _draw(img, contours.wrinkle_contours[roi], YELLOW, dy)
+        line_y = int((regions.brow_eye_y if roi == "roi1" else regions.nose_mouth_y) - dy)
+        cv2.line(img, (0, line_y), (img.shape[1], line_y), RED, 1)
+        cv2.line(img, (int(regions.centre_x), 0), (int(regions.centre_x), img.shape[0]), RED, 1)
+        out[f"07_components_wrinkles_{roi}"] = img
+    if points is not None:
+        out["08_feature_points"] = draw_points(_bgr(face.grey), points)
+    return out
+
+
+def write_steps(images: dict[str, np.ndarray], folder: str | Path, stem: str) -> list[Path]:
+    """Write step images as folder/stem/NAME.png (atomically) and return the paths."""
+    target = Path(folder) / stem
+    target.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for name, img in images.items():
+        p = target / f"{name}.png"
+        write_image_atomic(p, img)
+        paths.append(p)
+    return paths
