@@ -37,6 +37,10 @@ WRINKLE_MIN_POINTS = 40
 PERMITTED_SHARE = 0.5
 #: Algorithm 4: "A variance of two ensures that at least one point is found."
 MIDDLE_TOLERANCE = 2
+#: A component is its widest contour piece plus the pieces overlapping it horizontally within
+#: this many of its widths above or below (the lids of an open eye, the lips of an open mouth
+#: reach ~0.7 widths); not in the thesis, which takes the whole zone (see contours._component).
+DOMINANT_REACH = 0.5
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
 #: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .constants import COMPONENT_MIN_POINTS, PERMITTED_SHARE, WRINKLE_MIN_POINTS
+from .constants import COMPONENT_MIN_POINTS, DOMINANT_REACH, PERMITTED_SHARE, WRINKLE_MIN_POINTS
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
 
 
@@ -18,14 +18,25 @@ class EdgeOptions:
 
     blur : Gaussian kernel before Canny (0 = none). A light blur stops skin texture and JPEG
         blocks from becoming contours that merge with brows and lips.
-    low, high : Canny's hysteresis thresholds on the equalised face.
+    low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
+        edge_share is 0).
     closing : side of the square kernel of the morphological closing that links broken edges.
+    edge_share : the high threshold is set per ROI so that this share of the permitted zone's
+        pixels has a stronger gradient; low = low_ratio * high. The thesis "chose thresholds by
+        experiments" on one database (5.2.2); fixed numbers fail on faces of other contrast (a
+        face before a white background is dark after the global equalisation and gives almost
+        no edges: most frl_london faces lost brows and mouth), a share adapts to each face.
+    low_ratio : low / high (40 / 110 of the fixed thresholds).
+    min_high : the high threshold never drops below this, so a flat ROI does not turn its noise into contours.
     """
 
     blur: int = 5
     low: int = 40
     high: int = 110
     closing: int = 3
+    edge_share: float = 0.07
+    low_ratio: float = 0.36
+    min_high: float = 12.0
 
 
 @dataclass(frozen=True)
@@ -50,10 +61,31 @@ class ContourResult:
     regions: Regions
 
 
-def edge_map(roi: np.ndarray, options: EdgeOptions = EdgeOptions()) -> np.ndarray:
-    """OpenCV Canny, then morphological closing (Figures 5.11, 5.12)."""
+def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
+    """Canny's (low, high): fixed, or from the gradient of the zone (EdgeOptions.edge_share)."""
+    if options.edge_share <= 0:
+        return float(options.low), float(options.high)
+    # The magnitude Canny itself thresholds: 3x3 Sobel, L1 norm.
+    f = src.astype(np.float32)
+    mag = np.abs(cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3)) + np.abs(cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3))
+    if zone is not None:
+        x, y, w, h = zone.as_int()
+        y0, x0 = max(y, 0), max(x, 0)
+        sub = mag[y0 : y + h, x0 : x + w]
+        mag = sub if sub.size else mag
+    high = max(float(np.percentile(mag, 100.0 * (1.0 - options.edge_share))), options.min_high)
+    return options.low_ratio * high, high
+
+
+def edge_map(roi: np.ndarray, options: EdgeOptions = EdgeOptions(), zone: Rect | None = None) -> np.ndarray:
+    """OpenCV Canny, then morphological closing (Figures 5.11, 5.12).
+
+    zone : the permitted zone in the ROI's own pixels, where adaptive thresholds are measured
+        (hair and background outside it would otherwise set them).
+    """
     src = cv2.GaussianBlur(roi, (options.blur, options.blur), 0) if options.blur > 1 else roi
-    edges = cv2.Canny(src, options.low, options.high)
+    low, high = _thresholds(src, options, zone)
+    edges = cv2.Canny(src, low, high)
     if options.closing > 1:
         kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (options.closing, options.closing))
         edges = cv2.morphologyEx(edges, cv2.MORPH_CLOSE, kernel)
@@ -129,6 +161,60 @@ def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions
     return regions.with_lines(brow_eye or regions.brow_eye_y, nose_mouth or regions.nose_mouth_y)
 
 
+def _touches_outer(name: str, piece: np.ndarray, zone: Rect) -> bool:
+    """Does the piece reach the zone's side towards the face outline (or the brow zone's top)?
+
+    The face outline, ears and hair at the temples and on the forehead enter the permitted zone
+    from outside and run to its border; brows, eyes, nose and mouth lie inside it (Figure 5.5).
+    Section 6.2.3: the outline became the outer eye corner and brow end, hair merged with brows.
+    """
+    x, y = piece[:, 0], piece[:, 1]
+    side = 1.5
+    if name.startswith("right_"):
+        if x.min() <= zone.x + side:
+            return True
+    elif name.startswith("left_"):
+        if x.max() >= zone.x1 - side:
+            return True
+    else:
+        if x.min() <= zone.x + side or x.max() >= zone.x1 - side:
+            return True
+    return name.endswith("brow") and y.min() <= zone.y + side
+
+
+def _component(name: str, parts: list[np.ndarray], regions: Regions) -> np.ndarray:
+    """One facial component from the contour pieces clipped to its zone.
+
+    The thesis takes every point of the zone (5.2.2); a zone also holds what lies beside the
+    component: the nose bridge and under-eye folds in the eye zones, hair in the brow zones,
+    smile folds and the chin in the mouth zone (6.2.3). Here the pieces reaching the zone's outer
+    border are dropped (outline and hair), and the component is the dominant piece, the one of
+    the largest horizontal extent (brows, eyes and lips are wide, folds and the nose bridge
+    steep), with the pieces that overlap it horizontally and lie within its reach vertically.
+    Where nothing is left the zone's points are used as the thesis does.
+    """
+    if not parts:
+        return np.empty((0, 2), dtype=np.int32)
+    zone = regions.components[name]
+    inner = [p for p in parts if not _touches_outer(name, p, zone)] or parts
+    if name == "nose":
+        return np.vstack(inner)
+    extent = [int(p[:, 0].max() - p[:, 0].min()) for p in inner]
+    main = inner[int(np.argmax(extent))]
+    x0, x1 = main[:, 0].min(), main[:, 0].max()
+    y0, y1 = main[:, 1].min(), main[:, 1].max()
+    reach = DOMINANT_REACH * (x1 - x0)
+    keep = [
+        p for p in inner
+        if p[:, 0].min() <= x1 and p[:, 0].max() >= x0 and p[:, 1].min() <= y1 + reach and p[:, 1].max() >= y0 - reach
+    ]
+    return np.vstack(keep)
+
+
+def _shifted(zone: Rect, dy: float) -> Rect:
+    return Rect(zone.x, zone.y - dy, zone.w, zone.h)
+
+
 def detect_contours(
     face_grey: np.ndarray, regions: Regions = REGIONS, options: EdgeOptions = EdgeOptions(), adaptive: bool = True
 ) -> ContourResult:
@@ -139,7 +225,9 @@ def detect_contours(
     """
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
-    edges = {roi: edge_map(pixels, options) for roi, (pixels, _) in rois.items()}
+    edges = {
+        roi: edge_map(pixels, options, _shifted(regions.permitted[roi], offset)) for roi, (pixels, offset) in rois.items()
+    }
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
@@ -161,7 +249,5 @@ def detect_contours(
                 inside = c[regions.components[name].contains(c)]
                 if len(inside):
                     components[name].append(inside)
-    merged = {
-        name: (np.vstack(parts) if parts else np.empty((0, 2), dtype=np.int32)) for name, parts in components.items()
-    }
+    merged = {name: _component(name, parts, regions) for name, parts in components.items()}
     return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions)

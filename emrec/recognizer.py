@@ -158,6 +158,7 @@ class Recognizer:
         edges: EdgeOptions = EdgeOptions(),
         adaptive_lines: bool = True,
     ):
+        self._emotion_cache: dict[tuple[int, int], tuple[str, dict]] = {}
         if isinstance(model, EmrecModel) or model is None:
             self.model = model
         elif isinstance(model, str) and model == "default":
@@ -202,6 +203,28 @@ class Recognizer:
 
     # --- classification (section 5.2.3) ---------------------------------------------------------
 
+    @property
+    def model(self) -> EmrecModel | None:
+        return self._model
+
+    @model.setter
+    def model(self, model: EmrecModel | None) -> None:
+        self._model = model
+        self._emotion_cache = {}
+
+    def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
+        """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.
+
+        Its input takes one of 7 x 7 values, so each answer is computed once per model and kept.
+        """
+        key = (roi1_code, roi2_code)
+        if key not in self._emotion_cache:
+            svm = self._require_model().svms["emotion"]
+            v = facs.au_vector(roi1_code, roi2_code)
+            scores = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(v)[0])}
+            self._emotion_cache[key] = (str(svm.predict(v)[0]), scores)
+        return self._emotion_cache[key]
+
     def _require_model(self) -> EmrecModel:
         if self.model is None:
             raise ModelError("no model: train one first (Recognizer.train or 'emrec train')")
@@ -212,7 +235,6 @@ class Recognizer:
         model = self._require_model()
         scaled = model.metadata.get("scaled", True)
         au_codes, emotions, scores = {}, {}, {}
-        emotion_svm = model.svms["emotion"]
         for kind in PARAMETER_TYPES:
             au_codes[kind], scores[kind] = {}, {}
             for roi in ROIS:
@@ -220,9 +242,7 @@ class Recognizer:
                 x = parameters.vector(kind, roi, scaled=scaled)
                 au_codes[kind][roi] = int(svm.predict(x)[0])
                 scores[kind][roi] = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(x)[0])}
-            v = facs.au_vector(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
-            emotions[kind] = str(emotion_svm.predict(v)[0])
-            scores[kind]["emotion"] = {str(c): round(float(s), 4) for c, s in zip(emotion_svm.classes, emotion_svm.scores(v)[0])}
+            emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         return Classification(au_codes, emotions, scores)
 
     def recognize(self, image: ImageInput, *, steps: bool = False) -> Result:

@@ -79,7 +79,7 @@ def step_images(
     for roi, (grey, dy) in halves.items():
         out[f"03_{roi}"] = _bgr(grey)
     if contours is None:
-        return out
+        return {name: out[name] for name in STEP_NAMES if name in out}
     for roi, (grey, dy) in halves.items():
         out[f"04_canny_closing_{roi}"] = _bgr(contours.edges[roi])
         img = _bgr(grey)
@@ -105,7 +105,7 @@ def step_images(
         out[f"07_components_wrinkles_{roi}"] = img
     if points is not None:
         out["08_feature_points"] = draw_points(_bgr(face.grey), points)
-    return out
+    return {name: out[name] for name in STEP_NAMES if name in out}
 
 
 def write_steps(images: dict[str, np.ndarray], folder: str | Path, stem: str) -> list[Path]:

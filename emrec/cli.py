@@ -1,0 +1,173 @@
+"""The `emrec` command: recognize, train, evaluate. A thin shell around Recognizer."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import os
+import sys
+from pathlib import Path
+
+from . import __version__, facs
+from .datasets import load_dataset
+from .errors import EmrecError, StepError
+from .evaluation import format_report, plot_confusion_matrix, plot_roc
+from .recognizer import Recognizer, sample_image_path
+
+log = logging.getLogger("emrec")
+
+
+def _progress(enabled: bool, desc: str):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+
+    return lambda items: tqdm(items, desc=desc, unit="img", file=sys.stderr, leave=False)
+
+
+def _recognizer(args) -> Recognizer:
+    return Recognizer(args.model or "default")
+
+
+def cmd_recognize(args) -> int:
+    rec = _recognizer(args)
+    images = args.images or [str(sample_image_path())]
+    failed = 0
+    for path in images:
+        try:
+            result = rec.recognize(path, steps=bool(args.steps))
+        except StepError as exc:
+            failed += 1
+            if args.json:
+                print(json.dumps({"source": path, "error": exc.to_dict()}))
+            else:
+                print(f"{path}: error: {exc.step} failed: {exc.reason}")
+            continue
+        if args.steps:
+            from .steps import write_steps
+
+            write_steps(result.steps, args.steps, Path(path).stem)
+        if args.json:
+            print(result.to_json())
+        else:
+            d, a = result.au_codes["distances"], result.au_codes["angles"]
+            print(
+                f"{path}: {result.emotion} (angles: {result.emotion_by_angles}) "
+                f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}) "
+                f"{result.timings_ms['total']:.1f} ms"
+            )
+            log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
+            log.info("  face %s of %d found; wrinkles %s", result.face["box"], len(result.faces), result.wrinkles)
+    return 1 if failed == len(images) else 0
+
+
+def _print_unlabelled(ds) -> None:
+    if ds.unlabelled:
+        print(f"{len(ds.unlabelled)} files could not be labelled and are not used:", file=sys.stderr)
+        for u in ds.unlabelled:
+            print(f"  {u.path}: {u.reason}", file=sys.stderr)
+
+
+def _print_failures(failures) -> None:
+    if failures:
+        print(f"{len(failures)} images failed a pipeline step:", file=sys.stderr)
+        for f in failures:
+            print(f"  {f['file']}: {f['step']} failed: {f['reason']}", file=sys.stderr)
+
+
+def cmd_train(args) -> int:
+    ds = load_dataset(args.data)
+    print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
+    _print_unlabelled(ds)
+    rec = Recognizer(model=None)
+    report = rec.train(
+        ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
+        extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
+        progress=_progress(not args.quiet, "features"),
+    )
+    _print_failures(report.failures)
+    rec.model.save(args.out)
+    print(f"trained on {report.n_images} images in {report.seconds:.1f} s "
+          f"({report.seconds / max(report.n_images, 1):.3f} s per image); model written to {args.out}")
+    for name, info in report.svms.items():
+        cv = f", CV accuracy {info['cv_accuracy']:.3f}" if info["cv_accuracy"] is not None else ""
+        print(f"  {name:15s} C={info['C']:<8g} gamma={info['gamma']:<9g} {info['selection']}{cv}")
+    return 0
+
+
+def cmd_evaluate(args) -> int:
+    ds = load_dataset(args.data)
+    rec = _recognizer(args)
+    if not args.json:
+        print(f"{len(ds)} labelled images from {ds.root} ({ds.source})", file=sys.stderr)
+    _print_unlabelled(ds)
+    report = rec.evaluate(ds, progress=_progress(not args.quiet, "evaluate"))
+    if args.plots:
+        out = Path(args.plots)
+        for kind, ev in report.evaluations.items():
+            plot_confusion_matrix(ev, out / f"confusion_{kind}.png", title=f"Confusion matrix, {kind}")
+        plot_roc(report.evaluations, out / "roc.png", title="ROC points per emotion")
+    if args.json:
+        print(json.dumps(report.to_dict(), indent=1))
+        return 0
+    _print_failures(report.failures)
+    for kind, ev in report.evaluations.items():
+        print(format_report(ev, title=f"Emotion by {kind} parameters"))
+        roi = report.roi_accuracy[kind]
+        print(f"AU accuracy by {kind}: ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
+    print(f"evaluated {report.n_images} images in {report.seconds:.1f} s "
+          f"({report.seconds / max(report.n_images, 1):.3f} s per image)")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="emrec", description="Facial expression recognition: emotions and FACS Action Units from face images.")
+    p.add_argument("--version", action="version", version=f"emrec {__version__}")
+    p.add_argument("-v", "--verbose", action="count", default=0, help="log what the thesis's terminal shows (-vv: every image)")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("recognize", help="recognise the emotion and AU codes of images")
+    r.add_argument("images", nargs="*", help="image files (default: the shipped sample)")
+    r.add_argument("--model", help="model file (default: the model shipped with emrec)")
+    r.add_argument("--json", action="store_true", help="one JSON result per line")
+    r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
+    r.set_defaults(func=cmd_recognize)
+
+    t = sub.add_parser("train", help="train the five SVMs on a labelled image set")
+    t.add_argument("data", help="a folder or manifest.csv: labels from a manifest, emotion folders or file names")
+    t.add_argument("--out", required=True, help="model file to write")
+    t.add_argument("--folds", type=int, default=10, help="cross-validation folds of the grid search (default 10, as train_auto)")
+    t.add_argument("--grouped", action="store_true", help="person-grouped folds: no person in two folds")
+    t.add_argument("--fixed", action="store_true", help="no grid search: the C and gamma of the thesis's Table 6.5")
+    t.add_argument("--no-extra-combinations", action="store_true", help="train the emotion SVM on Table 5.3's seven rows only")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--jobs", type=int, default=None, help="parallel grid-search jobs (default 1)")
+    t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_train)
+
+    e = sub.add_parser("evaluate", help="confusion matrix and per-class metrics on a labelled image set")
+    e.add_argument("data")
+    e.add_argument("--model", help="model file (default: the shipped model)")
+    e.add_argument("--json", action="store_true", help="machine-readable metrics")
+    e.add_argument("--plots", metavar="DIR", help="write confusion-matrix and ROC images to DIR")
+    e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    e.set_defaults(func=cmd_evaluate)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    level = logging.WARNING if args.verbose == 0 else logging.INFO if args.verbose == 1 else logging.DEBUG
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    try:
+        return args.func(args)
+    except EmrecError as exc:
+        print(f"emrec: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

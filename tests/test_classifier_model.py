@@ -1,0 +1,117 @@
+"""SVM training like train_auto (6.2.4) and safe, versioned model files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from emrec.classifier import train_svm
+from emrec.constants import C_GRID, GAMMA_GRID
+from emrec.errors import DatasetError, ModelError
+from emrec.model import FORMAT_VERSION, SVM_NAMES, EmrecModel
+
+
+def test_grids_hold_the_values_of_tables_6_3_to_6_5():
+    for c in (0.5, 62.5, 312.5):
+        assert any(abs(c - g) < 1e-9 for g in C_GRID)
+    for g in (0.00225, 0.50625):
+        assert any(abs(g - x) < 1e-12 for x in GAMMA_GRID)
+    assert C_GRID[0] == 0.1 and GAMMA_GRID[0] == 1e-5
+
+
+def _blobs(n_per_class=12, classes=(0, 6, 125), seed=0):
+    rng = np.random.default_rng(seed)
+    X = np.vstack([rng.normal(i, 0.15, size=(n_per_class, 3)) for i in range(len(classes))])
+    y = np.repeat(classes, n_per_class)
+    groups = np.tile(np.arange(n_per_class) // 2, len(classes))  # 6 persons, each in every class
+    return X, y, groups
+
+
+def test_grid_search_separates_blobs_and_reports_its_choice():
+    X, y, _ = _blobs()
+    svm = train_svm(X, y, folds=4)
+    assert svm.C in C_GRID and svm.gamma in GAMMA_GRID
+    assert svm.cv_accuracy > 0.9
+    assert (svm.predict(X) == y).mean() > 0.95
+    assert svm.scores(X[:2]).shape == (2, 3)
+    assert "4-fold" in svm.selection
+
+
+def test_person_grouped_folds_and_fewer_folds_for_small_sets():
+    X, y, groups = _blobs(n_per_class=4)
+    svm = train_svm(X, y, groups=groups, folds=10)
+    assert "person-grouped" in svm.selection and "2-fold" in svm.selection
+
+
+def test_one_class_is_a_clear_error_and_fixed_parameters_skip_the_search():
+    X, y, _ = _blobs()
+    with pytest.raises(DatasetError, match="two classes"):
+        train_svm(X, np.zeros(len(X)), folds=3)
+    svm = train_svm(X[:3], y[[0, 12, 24]], fixed=(62.5, 0.50625))
+    assert (svm.C, svm.gamma) == (62.5, 0.50625) and svm.cv_accuracy is None
+
+
+@pytest.fixture(scope="module")
+def small_model(tmp_path_factory):
+    X, y, _ = _blobs()
+    svms = {name: train_svm(X, y, folds=3) for name in SVM_NAMES}
+    model = EmrecModel(svms, {"points": "contour", "scaled": True})
+    path = tmp_path_factory.mktemp("model") / "m.json"
+    model.save(path)
+    return model, path, X
+
+
+def test_model_round_trip_predicts_the_same(small_model):
+    model, path, X = small_model
+    loaded = EmrecModel.load(path)
+    for name in SVM_NAMES:
+        assert np.array_equal(loaded.svms[name].predict(X), model.svms[name].predict(X))
+        assert np.allclose(loaded.svms[name].scores(X), model.svms[name].scores(X))
+    assert loaded.metadata == {"points": "contour", "scaled": True}
+    body = json.loads(path.read_text())  # plain JSON, no pickle
+    assert body["format"] == "emrec-model" and body["format_version"] == FORMAT_VERSION
+
+
+def test_truncated_tampered_and_other_version_files_are_refused(small_model, tmp_path):
+    _, path, _ = small_model
+    text = path.read_text()
+    truncated = tmp_path / "truncated.json"
+    truncated.write_text(text[: len(text) // 2])
+    with pytest.raises(ModelError, match="truncated"):
+        EmrecModel.load(truncated)
+    body = json.loads(text)
+    body["svms"]["emotion"]["C"] = 999.0
+    tampered = tmp_path / "tampered.json"
+    tampered.write_text(json.dumps(body))
+    with pytest.raises(ModelError, match="checksum"):
+        EmrecModel.load(tampered)
+    body = json.loads(text)
+    body["format_version"] = FORMAT_VERSION + 1
+    other = tmp_path / "other.json"
+    other.write_text(json.dumps(body))
+    with pytest.raises(ModelError, match="version"):
+        EmrecModel.load(other)
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text('{"hello": 1}')
+    with pytest.raises(ModelError, match="not an emrec model"):
+        EmrecModel.load(foreign)
+    with pytest.raises(ModelError, match="does not exist"):
+        EmrecModel.load(tmp_path / "missing.json")
+
+
+def test_save_is_atomic(small_model, tmp_path, monkeypatch):
+    model, path, _ = small_model
+    target = tmp_path / "keep.json"
+    model.save(target)
+    before = target.read_bytes()
+    import emrec.model as m
+
+    def crash_half_way(obj, f, **kwargs):
+        f.write('{"format": "emrec-model", "svms": {')  # part of the file reaches the disk
+        raise OSError("disk full")
+
+    monkeypatch.setattr(m.json, "dump", crash_half_way)
+    with pytest.raises(OSError, match="disk full"):
+        model.save(target)
+    assert target.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["keep.json"]  # no temp file left behind

@@ -1,0 +1,117 @@
+"""Contour steps (Canny + closing, findContours, Algorithm 3, components, wrinkles) and the 19
+MPEG-4 points (Algorithm 4, equation 5.1), on real faces of the Face Research Lab London Set."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec.acquisition import acquire_face
+from emrec.constants import COMPONENT_MIN_POINTS, FACE_HEIGHT, FACE_WIDTH, WRINKLE_MIN_POINTS
+from emrec.contours import detect_contours, edge_map, permitted_contours
+from emrec.errors import StepError
+from emrec.imageio import read_image
+from emrec.points import POINT_IDS, contour_points, middle_extreme
+from emrec.regions import REGIONS, Rect
+
+FIXTURES = sorted((Path(__file__).parent / "fixtures").glob("london_*.jpg"))
+
+
+@pytest.fixture(scope="module", params=FIXTURES, ids=lambda p: p.stem)
+def analysed(request):
+    face = acquire_face(read_image(request.param))
+    result = detect_contours(face.grey)
+    return face, result, contour_points(result)
+
+
+def test_edges_are_binary_per_roi(analysed):
+    face, result, _ = analysed
+    assert result.edges["roi1"].shape == (150, FACE_WIDTH) and result.edges["roi2"].shape == (150, FACE_WIDTH)
+    for e in result.edges.values():
+        assert set(np.unique(e)) <= {0, 255} and e.any()
+
+
+def test_permitted_contours_follow_algorithm_3(analysed):
+    _, result, _ = analysed
+    for roi in ("roi1", "roi2"):
+        zone = result.regions.permitted[roi]
+        assert result.permitted[roi], "some contours are permitted"
+        ids = {id(c) for c in result.permitted[roi]}
+        for c in result.contours[roi]:
+            majority = np.count_nonzero(zone.contains(c)) > 0.5 * len(c)
+            assert (id(c) in ids) == majority
+
+
+def test_components_lie_in_their_zones(analysed):
+    _, result, _ = analysed
+    for name, pts in result.components.items():
+        zone = result.regions.components[name]
+        assert len(pts) > COMPONENT_MIN_POINTS, name
+        assert zone.contains(pts).all(), name
+
+
+def test_wrinkles_are_long_contours_in_wrinkle_zones(analysed):
+    _, result, _ = analysed
+    for roi, contours in result.wrinkle_contours.items():
+        assert result.wrinkles[roi] == int(bool(contours))
+        for c in contours:
+            assert len(c) > WRINKLE_MIN_POINTS
+
+
+def test_the_19_points_are_where_a_face_has_them(analysed):
+    _, _, p = analysed
+    assert tuple(p.coords) == POINT_IDS
+    x = {k: v[0] for k, v in p.coords.items()}
+    y = {k: v[1] for k, v in p.coords.items()}
+    # Person's right on the image's left: outer < inner corner of the right eye < inner < outer of the left.
+    assert x["3.12"] < x["3.8"] < FACE_WIDTH / 2 < x["3.11"] < x["3.7"]
+    assert x["4.6"] < x["4.2"] < FACE_WIDTH / 2 < x["4.1"] < x["4.5"]
+    assert x["8.4"] < x["8.3"]
+    # Brows above eyes, eyes above the split, nose above the mouth, upper lip above lower lip.
+    for brow, eye in (("4.4", "3.2"), ("4.3", "3.1")):
+        assert y[brow] < y[eye]
+    assert max(y[k] for k in ("3.3", "3.4")) <= REGIONS.split_y
+    assert y["9.15"] < y["8.1"] <= y["8.2"] < FACE_HEIGHT
+    # Equation 5.1: 4.4 lies (within Algorithm 4's tolerance) at the middle of 4.2 and 4.6.
+    assert abs(x["4.4"] - (x["4.2"] + x["4.6"]) / 2) <= 3
+
+
+def test_algorithm_4_takes_the_top_point_at_the_middle():
+    brow = np.array([[10, 50], [20, 42], [30, 40], [31, 39], [40, 45], [50, 52], [29, 60]])
+    assert middle_extreme(brow, 30, upper=True).tolist() == [31, 39]
+    assert middle_extreme(brow, 30, upper=False).tolist() == [29, 60]
+    # No point within the tolerance: the nearest ones are used.
+    assert middle_extreme(np.array([[0, 5], [100, 1]]), 40, upper=True).tolist() == [0, 5]
+
+
+def test_algorithm_3_on_synthetic_contours():
+    zone = Rect(0, 0, 10, 10)
+    inside = np.array([[1, 1], [2, 2], [3, 3], [20, 20]])
+    outside = np.array([[1, 1], [20, 20], [30, 30]])
+    assert [len(c) for c in permitted_contours([inside, outside], zone)] == [4]
+
+
+def test_a_long_furrow_in_a_wrinkle_zone_sets_the_wrinkle_state():
+    face = np.full((FACE_HEIGHT, FACE_WIDTH), 170, np.uint8)
+    (z,) = REGIONS.wrinkles["roi1"]
+    cx = int(z.x + z.w / 2)
+    cv2.line(face, (cx, int(z.y) + 2), (cx, int(z.y1) - 2), 40, 2)
+    assert detect_contours(face, adaptive=False).wrinkles["roi1"] == 1
+    blank = np.full((FACE_HEIGHT, FACE_WIDTH), 170, np.uint8)
+    assert detect_contours(blank, adaptive=False).wrinkles == {"roi1": 0, "roi2": 0}
+
+
+def test_a_face_without_components_names_them():
+    blank = np.full((FACE_HEIGHT, FACE_WIDTH), 170, np.uint8)
+    with pytest.raises(StepError) as err:
+        contour_points(detect_contours(blank))
+    assert err.value.step == "feature detection"
+    assert "right brow" in err.value.reason and "mouth" in err.value.reason
+
+
+def test_edge_map_closes_small_gaps():
+    img = np.full((60, 60), 200, np.uint8)
+    img[20:40, 20:40] = 30
+    edges = edge_map(img)
+    assert edges[20:41, 19:42].any() and not edges[:10].any()

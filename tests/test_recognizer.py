@@ -1,0 +1,101 @@
+"""The facade: Recognizer.recognize -> Result (JSON), train and evaluate on real data."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import emrec
+from emrec import EMOTIONS, Recognizer, load_dataset
+from emrec.datasets import person_split
+from emrec.errors import DatasetError, ModelError
+from emrec.facs import ROI1_CODES, ROI2_CODES
+from emrec.imageio import read_image
+from emrec.points import POINT_IDS
+from emrec.recognizer import sample_image_path
+from emrec.steps import STEP_NAMES
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def recognizer():
+    return Recognizer()
+
+
+def test_recognize_the_shipped_sample(recognizer):
+    r = recognizer.recognize(sample_image_path())
+    assert r.emotion in EMOTIONS and r.emotion_by_angles in EMOTIONS
+    assert r.au_codes["distances"]["roi1"] in ROI1_CODES.values()
+    assert r.au_codes["angles"]["roi2"] in ROI2_CODES.values()
+    assert set(r.points) == set(POINT_IDS)
+    x, y, w, h = r.face["extended_box"]
+    for px, py in r.points.values():  # input-image pixels, inside the normalised face
+        assert x - 1 <= px <= x + w + 1 and y - 1 <= py <= y + h + 1
+    assert set(r.scores["distances"]["emotion"]) == set(EMOTIONS)
+    assert r.wrinkles.keys() == {"roi1", "roi2"}
+    for stage in ("read", "face_acquisition", "contours", "feature_points", "parameters", "classification", "total"):
+        assert r.timings_ms[stage] >= 0
+    # The emotion by distances is the one the scores of the emotion SVM rank first.
+    scores = r.scores["distances"]["emotion"]
+    assert max(scores, key=scores.get) == r.emotion
+
+
+def test_result_serialises_to_json(recognizer):
+    r = recognizer.recognize(str(FIXTURES / "london_001_neutral.jpg"))
+    d = json.loads(r.to_json())
+    assert d["emotion"] == r.emotion and d["points"]["8.3"] == r.points["8.3"]
+    assert d["source"].endswith("london_001_neutral.jpg")
+    assert isinstance(d["aus"]["distances"]["roi2"], list)
+    assert len(d["distances"]) == 18 and len(d["angles"]) == 14  # 8 + 8 distances, 8 + 4 angles, 2 wrinkle states each
+
+
+def test_recognize_an_array_equals_recognize_the_file(recognizer):
+    path = FIXTURES / "london_002_happy.jpg"
+    a, b = recognizer.recognize(path), recognizer.recognize(read_image(path))
+    assert a.emotion == b.emotion and a.points == b.points and b.source is None
+
+
+def test_step_images_of_the_detailed_view(recognizer):
+    r = recognizer.recognize(sample_image_path(), steps=True)
+    assert tuple(r.steps) == STEP_NAMES
+    assert all(img.ndim == 3 and img.dtype == np.uint8 for img in r.steps.values())
+    assert r.steps["08_feature_points"].shape[:2] == (300, 270)
+
+
+def test_untrained_recognizer_says_so():
+    with pytest.raises(ModelError, match="train"):
+        Recognizer(model=None).recognize(sample_image_path())
+
+
+def test_training_needs_all_seven_emotions(tmp_path):
+    for emotion in ("neutral", "happy"):
+        (tmp_path / emotion).mkdir()
+    for p in FIXTURES.glob("london_*_neutral.jpg"):
+        (tmp_path / "neutral" / p.name).write_bytes(p.read_bytes())
+    for p in FIXTURES.glob("london_*_happy.jpg"):
+        (tmp_path / "happy" / p.name).write_bytes(p.read_bytes())
+    with pytest.raises(DatasetError, match="surprised"):
+        Recognizer(model=None).train(load_dataset(tmp_path))
+
+
+def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path):
+    """End to end as in Table 6.2 partition 4: 55% of the persons train, the others test."""
+    ds = load_dataset(taiwanese)
+    train_idx, test_idx = person_split(ds, 0.55, seed=0)
+    train, test = ds.subset(train_idx), ds.subset(test_idx)
+    assert not set(train.subjects) & set(test.subjects)
+    rec = Recognizer(model=None)
+    report = rec.train(train, grouped=True, folds=5)
+    assert report.n_images + report.n_failed == len(train)
+    assert report.n_failed < 0.02 * len(train)
+    assert set(report.svms) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"}
+    path = rec.model.save(tmp_path / "model.json")
+    evaluation = Recognizer(path).evaluate(test)
+    ev = evaluation.evaluations["distances"]
+    assert ev.n_images == len(test)
+    majority = max(test.counts().values()) / len(test)
+    assert ev.accuracy > majority + 0.05, "better than always answering the largest class"
+    assert evaluation.roi_accuracy["distances"]["roi2"] > majority
+    assert ev.matrix.sum() == len(test)

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Set up emrec in ./.venv on a fresh Debian 12 (or any machine with Python >= 3.10).
+# Usage: tools/setup.sh [test]   ("test" also installs the test requirements)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+
+need_apt=()
+command -v "$PYTHON" >/dev/null || need_apt+=(python3)
+"$PYTHON" -c "import venv, ensurepip" 2>/dev/null || need_apt+=(python3-venv)
+if [ ${#need_apt[@]} -gt 0 ]; then
+  echo "setup: installing ${need_apt[*]} with apt-get"
+  SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO=sudo
+  $SUDO apt-get update -qq && $SUDO apt-get install -y -qq "${need_apt[@]}"
+fi
+"$PYTHON" -c 'import sys; sys.exit(0 if sys.version_info >= (3, 10) else "emrec needs Python >= 3.10")'
+
+[ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
+.venv/bin/python -m pip install -q --upgrade pip
+extras=""; [ "${1:-}" = "test" ] && extras="[test]"
+.venv/bin/python -m pip install -q -e ".${extras}"
+echo "setup: emrec installed in .venv ($(.venv/bin/emrec --version))"
