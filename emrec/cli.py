@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import logging
-import os
 import sys
 from pathlib import Path
 
@@ -39,6 +39,12 @@ def cmd_recognize(args) -> int:
             result = rec.recognize(path, steps=bool(args.steps))
         except StepError as exc:
             failed += 1
+            if args.steps:  # the steps reached still show where it went wrong
+                from .steps import write_steps
+
+                images, _ = rec.step_images(path)
+                if images:
+                    write_steps(images, args.steps, Path(path).stem)
             if args.json:
                 print(json.dumps({"source": path, "error": exc.to_dict()}))
             else:
@@ -153,7 +159,23 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--plots", metavar="DIR", help="write confusion-matrix and ROC images to DIR")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)
+
+    # The interfaces register their own commands; each keeps its heavy imports (FastAPI, rclpy,
+    # Dask) inside its command function, so `emrec recognize` never loads them.
+    for module in INTERFACE_COMMANDS:
+        try:
+            register = importlib.import_module(module).register
+        except ModuleNotFoundError as exc:
+            if exc.name and module.startswith(exc.name):  # that interface isn't part of this install
+                continue
+            raise
+        register(sub)
     return p
+
+
+#: Modules with a register(subparsers) function adding `emrec serve`, `emrec ros2` / `ros1`,
+#: `emrec batch` and `emrec experiment`.
+INTERFACE_COMMANDS = ("emrec.experiment_cli", "emrec.web.cli", "emrec.ros.cli", "emrec.batch.cli")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -167,6 +189,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:  # `emrec ... | head`: the reader left; not an error of ours
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -33,6 +33,9 @@ COMPONENT_MIN_POINTS = 9
 #: "Merely contours which consist of over 40 points and which are located in the wrinkle zones
 #: are classified as wrinkles."
 WRINKLE_MIN_POINTS = 40
+#: A wrinkle beside the nose must also be this many face pixels high (a furrow, not a blob;
+#: see contours.detect_contours): not in the thesis, chosen on taiwanese wrinkle states per emotion.
+NASOLABIAL_MIN_HEIGHT = 15
 #: Algorithm 3: a contour is permitted when more than half of its points lie in the zone.
 PERMITTED_SHARE = 0.5
 #: Algorithm 4: "A variance of two ensures that at least one point is found."
@@ -41,6 +44,11 @@ MIDDLE_TOLERANCE = 2
 #: this many of its widths above or below (the lids of an open eye, the lips of an open mouth
 #: reach ~0.7 widths); not in the thesis, which takes the whole zone (see contours._component).
 DOMINANT_REACH = 0.5
+#: The lip line is searched within this share of the face width either side of the centre (the
+#: mouth corners lie at ~0.33 / 0.66 of the width), and the nose / mouth line lies at least
+#: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth).
+MOUTH_HALF_WIDTH = 0.15
+LIP_GAP = 12
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
 #: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.

@@ -8,7 +8,10 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .constants import COMPONENT_MIN_POINTS, DOMINANT_REACH, PERMITTED_SHARE, WRINKLE_MIN_POINTS
+from .constants import (
+    COMPONENT_MIN_POINTS, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
+    PERMITTED_SHARE, WRINKLE_MIN_POINTS,
+)
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
 
 
@@ -65,15 +68,22 @@ def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tup
     """Canny's (low, high): fixed, or from the gradient of the zone (EdgeOptions.edge_share)."""
     if options.edge_share <= 0:
         return float(options.low), float(options.high)
-    # The magnitude Canny itself thresholds: 3x3 Sobel, L1 norm.
-    f = src.astype(np.float32)
-    mag = np.abs(cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3)) + np.abs(cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3))
+    # The magnitude Canny itself thresholds: 3x3 Sobel, L1 norm (integers up to 2040).
     if zone is not None:
         x, y, w, h = zone.as_int()
-        y0, x0 = max(y, 0), max(x, 0)
-        sub = mag[y0 : y + h, x0 : x + w]
-        mag = sub if sub.size else mag
-    high = max(float(np.percentile(mag, 100.0 * (1.0 - options.edge_share))), options.min_high)
+        # One pixel of margin so the Sobel kernel sees the zone's neighbours.
+        sub = src[max(y - 1, 0) : y + h + 1, max(x - 1, 0) : x + w + 1]
+        src = sub if sub.size else src
+    dx = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3)
+    dy = cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
+    mag = (np.abs(dx.astype(np.int32)) + np.abs(dy.astype(np.int32))).ravel()
+    counts = np.cumsum(np.bincount(mag)[::-1])[::-1]  # counts[t]: pixels of magnitude >= t
+    above = np.flatnonzero(counts > options.edge_share * mag.size)
+    high = max(float(above[-1]) if len(above) else 0.0, options.min_high)
+    # Only ever lower the fixed thresholds: a face of ordinary contrast keeps the numbers the
+    # thesis's experiments chose (raising them on high-contrast faces lost taiwanese accuracy).
+    if high >= options.high:
+        return float(options.low), float(options.high)
     return options.low_ratio * high, high
 
 
@@ -100,13 +110,8 @@ def find_contours(edges: np.ndarray, offset_y: int = 0) -> list[np.ndarray]:
     thresholds of section 5.2.2 then count boundary pixels.
     """
     found, _ = cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    out = []
-    for c in found:
-        pts = c.reshape(-1, 2).astype(np.int32)
-        if offset_y:
-            pts = pts + np.array([0, offset_y], dtype=np.int32)
-        out.append(pts)
-    return out
+    shift = np.array([0, offset_y], dtype=np.int32)
+    return [c.reshape(-1, 2).astype(np.int32, copy=False) + shift for c in found]
 
 
 def permitted_contours(contours: list[np.ndarray], zone: Rect, share: float = PERMITTED_SHARE) -> list[np.ndarray]:
@@ -132,15 +137,23 @@ def _gap_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float, reac
     fixed half height: a fixed line cuts the eyes of faces whose eyes sit high in the Haar box and
     puts the upper lip among the nose (section 6.2.3). None where no row has edges on both sides.
     """
-    rows = edges[:, int(x0) : int(x1)].astype(bool).sum(axis=1).astype(np.float64)
-    best, best_score = None, 0.0
-    for y in range(max(int(lo), reach), min(int(hi), len(rows) - reach)):
-        above = rows[y - reach : y - 2].sum()
-        below = rows[y + 3 : y + reach + 1].sum()
-        score = min(above, below) - 3.0 * rows[y - 2 : y + 3].sum()
-        if score > best_score:
-            best, best_score = float(y), score
-    return best
+    rows = np.count_nonzero(edges[:, int(x0) : int(x1)], axis=1).astype(np.float64)
+    cum = np.concatenate(([0.0], np.cumsum(rows)))  # cum[a] = rows[:a].sum()
+    ys = np.arange(max(int(lo), reach), min(int(hi), len(rows) - reach))
+    if len(ys) == 0:
+        return None
+    above = cum[ys - 2] - cum[ys - reach]
+    below = cum[ys + reach + 1] - cum[ys + 3]
+    score = np.minimum(above, below) - 3.0 * (cum[ys + 3] - cum[ys - 2])
+    i = int(np.argmax(score))  # the first of equal scores, as the row-by-row search
+    return float(ys[i]) if score[i] > 0 else None
+
+
+def _densest_edge_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float) -> float:
+    """The row of most edge pixels (smoothed over 5 rows) between lo and hi: the mouth's lip line."""
+    rows = edges[int(lo) : int(hi), int(x0) : int(x1)].astype(bool).sum(axis=1).astype(np.float64)
+    smooth = np.convolve(rows, np.ones(5), mode="same")
+    return float(int(lo) + int(np.argmax(smooth)))
 
 
 def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions:
@@ -148,65 +161,75 @@ def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions
 
     The lines may move within +-8% of the face height of the thesis's half-zone lines
     (Figure 5.5); the ROI split and the permitted zones stay where the thesis puts them.
+    The nose / mouth gap is searched above the mouth only: the mouth is the widest horizontal
+    feature of ROI2, its lip line the row of most edges; a gap below it (between the lips of an
+    open mouth, or the lower lip and the chin) would put the upper lip among the nose, the
+    thesis's error on 9.15 (section 6.2.3).
     """
-    h = edges_face.shape[0]
+    h, w = edges_face.shape
     p1, p2 = regions.permitted["roi1"], regions.permitted["roi2"]
     band = 0.08 * h
     brow_eye = _gap_row(edges_face, p1.x, p1.x1, regions.brow_eye_y - band, regions.brow_eye_y + band)
-    centre_w = 0.15 * edges_face.shape[1]
+    centre_w = 0.15 * w
+    lip_line = _densest_edge_row(
+        edges_face, regions.centre_x - MOUTH_HALF_WIDTH * w, regions.centre_x + MOUTH_HALF_WIDTH * w,
+        regions.nose_mouth_y - band, p2.y1,
+    )
     nose_mouth = _gap_row(
         edges_face, regions.centre_x - centre_w, regions.centre_x + centre_w,
-        regions.nose_mouth_y - band, regions.nose_mouth_y + band, reach=12,
+        regions.nose_mouth_y - band, min(regions.nose_mouth_y + band, lip_line - LIP_GAP), reach=12,
     )
     return regions.with_lines(brow_eye or regions.brow_eye_y, nose_mouth or regions.nose_mouth_y)
 
 
-def _touches_outer(name: str, piece: np.ndarray, zone: Rect) -> bool:
-    """Does the piece reach the zone's side towards the face outline (or the brow zone's top)?
+def _touches_outer(name: str, box: tuple[int, int, int, int], zone: Rect) -> bool:
+    """Does the piece (bounding box x, y, x1, y1) reach the zone's side towards the face outline,
+    or the brow zone's top?
 
     The face outline, ears and hair at the temples and on the forehead enter the permitted zone
-    from outside and run to its border; brows, eyes, nose and mouth lie inside it (Figure 5.5).
-    Section 6.2.3: the outline became the outer eye corner and brow end, hair merged with brows.
+    from outside and run to its border; brows and eyes lie inside it (Figure 5.5). Section 6.2.3:
+    the outline became the outer eye corner and brow end, hair merged with the brows.
     """
-    x, y = piece[:, 0], piece[:, 1]
+    x0, y0, x1, _ = box
     side = 1.5
-    if name.startswith("right_"):
-        if x.min() <= zone.x + side:
-            return True
-    elif name.startswith("left_"):
-        if x.max() >= zone.x1 - side:
-            return True
-    else:
-        if x.min() <= zone.x + side or x.max() >= zone.x1 - side:
-            return True
-    return name.endswith("brow") and y.min() <= zone.y + side
+    if name.startswith("right_") and x0 <= zone.x + side:
+        return True
+    if name.startswith("left_") and x1 >= zone.x1 - side:
+        return True
+    return name.endswith("brow") and y0 <= zone.y + side
+
+
+def _box(piece: np.ndarray) -> tuple[int, int, int, int]:
+    x, y, w, h = cv2.boundingRect(piece)
+    return x, y, x + w - 1, y + h - 1
 
 
 def _component(name: str, parts: list[np.ndarray], regions: Regions) -> np.ndarray:
     """One facial component from the contour pieces clipped to its zone.
 
     The thesis takes every point of the zone (5.2.2); a zone also holds what lies beside the
-    component: the nose bridge and under-eye folds in the eye zones, hair in the brow zones,
-    smile folds and the chin in the mouth zone (6.2.3). Here the pieces reaching the zone's outer
-    border are dropped (outline and hair), and the component is the dominant piece, the one of
-    the largest horizontal extent (brows, eyes and lips are wide, folds and the nose bridge
-    steep), with the pieces that overlap it horizontally and lie within its reach vertically.
-    Where nothing is left the zone's points are used as the thesis does.
+    component: the nose bridge and under-eye folds in the eye zones, hair in the brow zones
+    (6.2.3). For brows and eyes the pieces reaching the zone's outer border are dropped (outline
+    and hair), and the component is the dominant piece, the one of the largest horizontal extent
+    (brows and eyes are wide, folds and the nose bridge steep), with the pieces that overlap it
+    horizontally and lie within DOMINANT_REACH of its width above or below it. Where every piece
+    touches the border the zone's points are used as the thesis does.
     """
     if not parts:
         return np.empty((0, 2), dtype=np.int32)
+    if name in ROI2_COMPONENTS:
+        # Nose and mouth keep the thesis's whole zone: the widest piece of the mouth zone was no
+        # better a mouth on taiwanese (the lower lip of an open mouth is a piece of its own).
+        return np.vstack(parts)
     zone = regions.components[name]
-    inner = [p for p in parts if not _touches_outer(name, p, zone)] or parts
-    if name == "nose":
-        return np.vstack(inner)
-    extent = [int(p[:, 0].max() - p[:, 0].min()) for p in inner]
-    main = inner[int(np.argmax(extent))]
-    x0, x1 = main[:, 0].min(), main[:, 0].max()
-    y0, y1 = main[:, 1].min(), main[:, 1].max()
+    boxes = [_box(p) for p in parts]
+    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)] or list(range(len(parts)))
+    main = max(inner, key=lambda i: boxes[i][2] - boxes[i][0])
+    x0, y0, x1, y1 = boxes[main]
     reach = DOMINANT_REACH * (x1 - x0)
     keep = [
-        p for p in inner
-        if p[:, 0].min() <= x1 and p[:, 0].max() >= x0 and p[:, 1].min() <= y1 + reach and p[:, 1].max() >= y0 - reach
+        parts[i] for i in inner
+        if boxes[i][0] <= x1 and boxes[i][2] >= x0 and boxes[i][1] <= y1 + reach and boxes[i][3] >= y0 - reach
     ]
     return np.vstack(keep)
 
@@ -233,21 +256,41 @@ def detect_contours(
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
     components: dict[str, list[np.ndarray]] = {name: [] for name in regions.components}
     for roi, (pixels, offset) in rois.items():
-        contours[roi] = find_contours(edges[roi], offset)
-        permitted[roi] = permitted_contours(contours[roi], regions.permitted[roi])
-        zones = regions.wrinkles[roi]
+        found = contours[roi] = find_contours(edges[roi], offset)
+        if not found:
+            permitted[roi], wrinkle_contours[roi], wrinkles[roi] = [], [], 0
+            continue
+        # Every zone test is done once on all points of the ROI, then counted per contour
+        # (the same tests as Algorithm 3 per contour, a few times faster).
+        pts = np.vstack(found)
+        sizes = np.array([len(c) for c in found])
+        starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+        def share_in(mask: np.ndarray) -> np.ndarray:
+            return np.add.reduceat(mask.astype(np.int32), starts) > PERMITTED_SHARE * sizes
+        is_permitted = share_in(regions.permitted[roi].contains(pts))
+        permitted[roi] = [c for c, ok in zip(found, is_permitted) if ok]
+        in_wrinkle_zone = np.zeros(len(pts), dtype=bool)
+        for z in regions.wrinkles[roi]:
+            in_wrinkle_zone |= z.contains(pts)
         # Wrinkles: over 40 points and located in a wrinkle zone; they are not components.
-        wrinkle_contours[roi] = [c for c in contours[roi] if len(c) > WRINKLE_MIN_POINTS and _majority_in(c, zones)]
+        is_wrinkle = (sizes > WRINKLE_MIN_POINTS) & share_in(in_wrinkle_zone)
+        if roi == "roi2":
+            # The nasolabial furrow of AU9/AU10 and the smile (Table 5.4) runs down beside the
+            # nose for several face pixels; a compact contour of 40 points there is skin texture, a
+            # mole or the nose wing (section 6.2.3's birthmark), which fired on 40% of neutral faces.
+            height = np.maximum.reduceat(pts[:, 1], starts) - np.minimum.reduceat(pts[:, 1], starts)
+            is_wrinkle &= height >= NASOLABIAL_MIN_HEIGHT
+        wrinkle_contours[roi] = [c for c, w in zip(found, is_wrinkle) if w]
         wrinkles[roi] = int(bool(wrinkle_contours[roi]))
-        wrinkle_ids = {id(c) for c in wrinkle_contours[roi]}
         # Components: permitted contours of over nine points, split point by point at the
         # half-height and centre lines into brows / eyes or nose / mouth (Figures 5.6, 5.7).
-        for c in permitted[roi]:
-            if len(c) <= COMPONENT_MIN_POINTS or id(c) in wrinkle_ids:
-                continue
-            for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-                inside = c[regions.components[name].contains(c)]
-                if len(inside):
-                    components[name].append(inside)
+        used = np.flatnonzero(is_permitted & ~is_wrinkle & (sizes > COMPONENT_MIN_POINTS))
+        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
+            zone = regions.components[name]
+            inside = zone.contains(pts)
+            for i in used:
+                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
+                if len(piece):
+                    components[name].append(piece)
     merged = {name: _component(name, parts, regions) for name, parts in components.items()}
     return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions)

@@ -14,11 +14,15 @@ ImageInput = str | os.PathLike | np.ndarray
 
 
 def _looks_truncated(data: bytes) -> str | None:
-    """Why the bytes look cut off, for the formats where OpenCV decodes a partial file quietly."""
-    body = data.rstrip(b"\x00")
-    if data[:3] == b"\xff\xd8\xff" and not body.endswith(b"\xff\xd9"):
+    """Why the bytes look cut off, for the formats where OpenCV decodes a partial file quietly.
+
+    JPEG: the last scan (SOS marker) must be followed by an end-of-image marker; entropy-coded data
+    can't hold one (0xFF is always stuffed), and data after the marker (phones append trailers and
+    motion-photo videos) is fine. PNG: the IEND chunk, with its fixed CRC, must be there.
+    """
+    if data[:3] == b"\xff\xd8\xff" and data.rfind(b"\xff\xd9") < data.rfind(b"\xff\xda"):
         return "JPEG data ends before its end-of-image marker (truncated file)"
-    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND" not in data[-16:]:
+    if data[:8] == b"\x89PNG\r\n\x1a\n" and b"IEND\xaeB`\x82" not in data:
         return "PNG data ends before its IEND chunk (truncated file)"
     return None
 
@@ -27,7 +31,7 @@ def to_bgr8(image: np.ndarray, source: str | None = None) -> np.ndarray:
     """Convert any 2-D or 3-D image array to 8-bit, 3-channel BGR.
 
     Accepts greyscale (H, W) or (H, W, 1), BGR (H, W, 3) and BGRA (H, W, 4) arrays of
-    uint8, uint16 (scaled by 1/257) or float (0..1, clipped). Alpha is dropped.
+    uint8, uint16 (scaled by 1/257) or float (0..1, or 0..255 where values exceed 1). Alpha is dropped.
     """
     if not isinstance(image, np.ndarray):
         raise StepError(STEP_READ, f"expected a numpy array, got {type(image).__name__}", source)
@@ -42,7 +46,9 @@ def to_bgr8(image: np.ndarray, source: str | None = None) -> np.ndarray:
     elif np.issubdtype(image.dtype, np.floating):
         if not np.isfinite(image).all():
             raise StepError(STEP_READ, "image holds NaN or infinite values", source)
-        img = (np.clip(image, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
+        # Floats are taken as 0..1 (scikit-image's convention) unless they exceed 1, then as 0..255.
+        top = 255.0 if image.max() > 1.0 else 1.0
+        img = (np.clip(image / top, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
     elif image.dtype == np.bool_:
         img = image.astype(np.uint8) * 255
     else:
@@ -75,9 +81,10 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
     truncated = _looks_truncated(data)
     if truncated:
         raise StepError(STEP_READ, truncated, source)
-    # IMREAD_UNCHANGED keeps 16-bit depth and alpha so to_bgr8 converts them on purpose;
-    # palette images arrive expanded to BGR(A).
-    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_UNCHANGED)
+    # ANYDEPTH keeps 16-bit depth for to_bgr8 to convert on purpose; ANYCOLOR keeps grey images
+    # grey and expands palettes; unlike IMREAD_UNCHANGED both apply the EXIF orientation, so a
+    # phone portrait stored sideways is read upright.
+    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
     if decoded is None:
         raise StepError(STEP_READ, "not an image OpenCV can decode (unknown format or corrupt data)", source)
     return to_bgr8(decoded, source)

@@ -109,16 +109,17 @@ class Parameters:
     names: dict[str, dict[str, tuple[str, ...]]]
     values: dict[str, dict[str, np.ndarray]]
 
-    def vector(self, kind: str, roi: str, scaled: bool = True) -> np.ndarray:
+    def vector(self, kind: str, roi: str, scaled: bool = True, averaged: bool = False) -> np.ndarray:
         """The SVM input of section 6.2.4: distances / 250 and angles / 360; the wrinkle state is
-        0 or 1 scaled (0 or 250 / 360 unscaled, as the thesis stores it)."""
+        0 or 1 scaled (0 or 250 / 360 unscaled, as the thesis stores it). `averaged` replaces each
+        right/left pair by its mean (the thesis's "symmetric parameters" comparison)."""
         v = self.values[kind][roi].astype(np.float64).copy()
         scale = DISTANCE_SCALE if kind == "distances" else ANGLE_SCALE
         if scaled:
             v[:-1] /= scale
         else:
             v[-1] *= scale
-        return v
+        return average_symmetric(v, self.names[kind][roi]) if averaged else v
 
     def as_dict(self) -> dict[str, dict[str, float]]:
         """{type: {name: value}} with both ROIs together; wrinkle states as wrinkle_roi1/2."""

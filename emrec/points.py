@@ -66,11 +66,14 @@ def _horizontal_extremes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([xs.min(), left[:, 1].mean()]), np.array([xs.max(), right[:, 1].mean()])
 
 
-#: How far above and below the corner line an eyelid may lie, in eye widths (wide-open eyes reach ~0.35).
-EYE_OPENING = 0.45
-#: How far from the lip line a mouth corner may lie, face pixels: smile folds run beyond the corners
+#: How far above and below the corner line an eyelid may lie, in eye widths. Each lid lies ~0.2
+#: widths from the corner line on frl_london's manual points (a wide-open eye ~0.3); further away
+#: is the brow's underside or an under-eye fold (the thesis's error on point 3.3, 6.2.3).
+EYE_OPENING = 0.35
+#: How far from the lip line a mouth corner may lie, face pixels (10 gave the smaller corner error
+#: on frl_london's manual points than 14, taiwanese accuracy unchanged): smile folds run beyond the corners
 #: at other heights (section 6.2.3, "the left wrinkle ... stretches to the sides of the mouth").
-MOUTH_CORNER_BAND = 14
+MOUTH_CORNER_BAND = 10
 #: How far from the lip line the lips may lie, in mouth widths (a dropped jaw opens ~0.7 widths);
 #: chin folds lie further down and were the thesis's lost lower lip.
 MOUTH_OPENING = 0.7

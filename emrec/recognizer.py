@@ -194,9 +194,35 @@ class Recognizer:
             t = time.perf_counter()
             parameters = extract_parameters(points, contours.wrinkles)
             timings["parameters"] = _ms(t)
+            log.debug("%s: face %s (%d found), wrinkles ROI1 %d, ROI2 %d", source or "image", face.box.to_list(),
+                      len(face.faces), contours.wrinkles["roi1"], contours.wrinkles["roi2"])
         except StepError as exc:
             raise exc.with_source(source) if source and not exc.source else exc
         return Analysis(img, face, contours, points, parameters, timings)
+
+    def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
+        """The detailed view: the image of every step reached, and the error that stopped the rest.
+
+        Unlike recognize, a failed step is returned rather than raised, so the steps before it
+        can still be looked at (why was no mouth found?).
+        """
+        from .steps import step_images
+
+        source = a_source(image)
+        try:
+            img, _ = load(image)
+        except StepError as exc:
+            return {}, exc
+        try:
+            face = acquire_face(img, self.detector)
+        except StepError as exc:
+            return {"01_input": img}, exc.with_source(source) if source else exc
+        contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+        try:
+            points = contour_points(contours)
+        except StepError as exc:
+            return step_images(img, face, contours, None), exc.with_source(source) if source else exc
+        return step_images(img, face, contours, points), None
 
     def parameters(self, image: ImageInput) -> Parameters:
         return self.analyse(image).parameters
@@ -234,12 +260,13 @@ class Recognizer:
         """AU codes per ROI and the emotion, for distance and for angle parameters."""
         model = self._require_model()
         scaled = model.metadata.get("scaled", True)
+        averaged = model.metadata.get("symmetric", "separate") == "averaged"
         au_codes, emotions, scores = {}, {}, {}
         for kind in PARAMETER_TYPES:
             au_codes[kind], scores[kind] = {}, {}
             for roi in ROIS:
                 svm = model.svms[f"{roi}_{kind}"]
-                x = parameters.vector(kind, roi, scaled=scaled)
+                x = parameters.vector(kind, roi, scaled=scaled, averaged=averaged)
                 au_codes[kind][roi] = int(svm.predict(x)[0])
                 scores[kind][roi] = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(x)[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
@@ -295,9 +322,7 @@ class Recognizer:
         items = list(samples)
         for sample in progress(items) if progress else items:
             try:
-                params = self.parameters(sample.path)
-                log.debug("%s: face found, wrinkles %s", sample.path, params.values["distances"]["roi1"][-1])
-                yield sample, params
+                yield sample, self.parameters(sample.path)
             except StepError as exc:
                 log.info("%s", exc)
                 yield sample, exc
@@ -311,6 +336,7 @@ class Recognizer:
         seed: int = 0,
         extra_combinations: bool = True,
         scaled: bool = True,
+        symmetric: str = "separate",
         fixed_parameters: bool = False,
         n_jobs: int | None = None,
         progress: Callable[[Iterable], Iterable] | None = None,
@@ -319,11 +345,17 @@ class Recognizer:
         """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3).
 
         grouped : person-grouped cross-validation folds (needs the person of every image).
+        scaled : divide distances by 250 and angles by 360 (6.2.4, "Parameter Scaling").
+        symmetric : "separate" keeps right and left parameters apart (the thesis's choice),
+            "averaged" replaces each pair by its mean (its comparison, 6.2.4).
         fixed_parameters : skip the grid search and use the thesis's Table 6.5 values.
         features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
         Images where a step fails are left out of training and listed in the report.
         """
         t0 = time.perf_counter()
+        if symmetric not in ("separate", "averaged"):
+            raise ValueError(f"symmetric must be 'separate' or 'averaged', not {symmetric!r}")
+        averaged = symmetric == "averaged"
         samples = list(dataset.samples)
         missing = [e for e in facs.EMOTIONS if e not in {s.emotion for s in samples}]
         if missing:
@@ -339,11 +371,12 @@ class Recognizer:
             else:
                 rows.append((s, p))
         if not rows:
-            raise DatasetError("no training image got through feature extraction")
+            raise DatasetError("no training image got through feature extraction" + _failure_summary(failures))
         got = {s.emotion for s, _ in rows}
         lost = [e for e in facs.EMOTIONS if e not in got]
         if lost:
-            raise DatasetError(f"after feature extraction no image of: {', '.join(lost)} is left to train on")
+            raise DatasetError(f"after feature extraction no image of: {', '.join(lost)} is left to train on"
+                               + _failure_summary(failures))
         emotions = np.array([s.emotion for s, _ in rows])
         groups = np.array(group_labels([s for s, _ in rows])) if grouped else None
         svms: dict[str, TrainedSVM] = {}
@@ -351,7 +384,7 @@ class Recognizer:
             for roi in ROIS:
                 name = f"{roi}_{kind}"
                 codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
-                X = np.vstack([p.vector(kind, roi, scaled=scaled) for _, p in rows])
+                X = np.vstack([p.vector(kind, roi, scaled=scaled, averaged=averaged) for _, p in rows])
                 y = np.array([codes[e] for e in emotions])
                 svms[name] = self._fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters)
         X, labels = facs.emotion_training_table(extra_combinations)
@@ -361,6 +394,7 @@ class Recognizer:
             "emrec_format": "contour points, thesis parameters",
             "points": "contour",
             "scaled": scaled,
+            "symmetric": symmetric,
             "extra_combinations": extra_combinations,
             "adaptive_lines": self.adaptive_lines,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
@@ -422,6 +456,15 @@ class Recognizer:
         return EvaluationReport(evaluations, roi_accuracy, failures,
                                 [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
                                 round(time.perf_counter() - t0, 3), n)
+
+
+def _failure_summary(failures: list[dict], shown: int = 10) -> str:
+    """'; 3 images failed: a.jpg: face detection failed: no face found; ...' for error messages."""
+    if not failures:
+        return ""
+    lines = [f"{f['file']}: {f['step']} failed: {f['reason']}" for f in failures[:shown]]
+    more = f"; and {len(failures) - shown} more" if len(failures) > shown else ""
+    return f"; {len(failures)} images failed: " + "; ".join(lines) + more
 
 
 def a_source(image: ImageInput) -> str | None:

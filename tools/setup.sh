@@ -8,6 +8,12 @@ PYTHON=${PYTHON:-python3}
 need_apt=()
 command -v "$PYTHON" >/dev/null || need_apt+=(python3)
 "$PYTHON" -c "import venv, ensurepip" 2>/dev/null || need_apt+=(python3-venv)
+if [ "${1:-}" = "test" ]; then
+  # Browser tests drive Debian's chromium; the ROS 1 tests use Debian's ROS 1 (roscore, rospy).
+  for pkg in chromium python3-rospy python3-roslaunch python3-rostopic python3-std-msgs python3-sensor-msgs; do
+    dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
+  done
+fi
 if [ ${#need_apt[@]} -gt 0 ]; then
   echo "setup: installing ${need_apt[*]} with apt-get"
   SUDO=""; [ "$(id -u)" -ne 0 ] && SUDO=sudo
@@ -17,6 +23,6 @@ fi
 
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-extras=""; [ "${1:-}" = "test" ] && extras="[test]"
+extras=""; [ "${1:-}" = "test" ] && extras="[test,web,batch,ros2]"
 .venv/bin/python -m pip install -q -e ".${extras}"
 echo "setup: emrec installed in .venv ($(.venv/bin/emrec --version))"

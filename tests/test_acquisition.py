@@ -1,0 +1,304 @@
+"""Face acquisition (thesis section 5.2.1): grey scale and histogram equalisation, Haar
+detection, the closest face (Algorithm 2, compared by area), the chin extension and the
+270x300 normalisation. Real OpenCV on the London fixtures (CC BY)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec import Recognizer
+from emrec.acquisition import (
+    Box,
+    DetectorOptions,
+    Face,
+    acquire_face,
+    closest_face,
+    crop_padded,
+    detect_faces,
+    equalised_grey,
+    extend_to_chin,
+    normalise,
+)
+from emrec.constants import CHIN_EXTENSION, FACE_HEIGHT, FACE_WIDTH, MIN_FACE_SIZE
+from emrec.errors import STEP_FACE_DETECTION, STEP_NORMALISATION, StepError
+from emrec.imageio import read_image
+
+FIXTURES = Path(__file__).parent / "fixtures"
+ALL_FIXTURES = sorted(FIXTURES.glob("london_*.jpg"))
+
+
+def iou(a: Box, b: Box) -> float:
+    ix = max(0, min(a.x + a.w, b.x + b.w) - max(a.x, b.x))
+    iy = max(0, min(a.y + a.h, b.y + b.h) - max(a.y, b.y))
+    inter = ix * iy
+    return inter / (a.area + b.area - inter)
+
+
+@pytest.fixture(scope="module")
+def greys() -> dict[str, np.ndarray]:
+    return {p.stem: equalised_grey(read_image(p)) for p in ALL_FIXTURES}
+
+
+# --------------------------------------------------------------------------- Algorithm 2
+
+
+def test_closest_face_picks_a_box_larger_in_one_side_only():
+    """The thesis keeps the first face unless a later one is larger in width *and* height;
+    compared by area, a later box wider but not taller, and larger in area, is picked."""
+    first = Box(0, 0, 100, 100)
+    wider = Box(200, 0, 150, 100)  # larger width only, area 15000 > 10000
+    assert closest_face([first, wider]) is wider
+    taller = Box(0, 200, 90, 130)  # smaller width, larger height, area 11700 > 10000
+    assert closest_face([first, taller]) is taller
+
+
+def test_closest_face_keeps_a_smaller_later_box_out():
+    first = Box(0, 0, 100, 100)
+    assert closest_face([first, Box(300, 0, 120, 80), Box(0, 300, 50, 50)]) is first  # 9600 < 10000
+
+
+def test_closest_face_picks_the_largest_anywhere_in_the_list():
+    boxes = [Box(0, 0, 40, 40), Box(50, 0, 60, 60), Box(0, 90, 200, 30), Box(100, 100, 55, 55)]
+    assert closest_face(boxes) is boxes[2]  # 6000 is the largest area
+
+
+def test_closest_face_ties_keep_the_first():
+    first, same_area, same_box = Box(0, 0, 100, 100), Box(300, 0, 50, 200), Box(0, 0, 100, 100)
+    assert closest_face([first, same_area]) is first
+    assert closest_face([first, same_box]) is first
+    assert closest_face([Box(5, 5, 10, 10)]) == Box(5, 5, 10, 10)
+
+
+def test_closest_face_of_nothing_is_a_face_detection_error():
+    with pytest.raises(StepError) as info:
+        closest_face([])
+    assert info.value.step == STEP_FACE_DETECTION
+    assert info.value.reason == "no face found"
+
+
+# --------------------------------------------------------------------------- detection
+
+
+def test_equalised_grey_is_uint8_of_the_image_size_and_spreads_the_histogram(greys):
+    img = read_image(ALL_FIXTURES[0])
+    g = greys[ALL_FIXTURES[0].stem]
+    assert g.dtype == np.uint8 and g.shape == img.shape[:2]
+    assert g.min() <= 5 and g.max() == 255
+    np.testing.assert_array_equal(g, cv2.equalizeHist(cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)))
+
+
+@pytest.mark.parametrize("fixture", ALL_FIXTURES, ids=lambda p: p.stem)
+def test_each_fixture_has_one_plausible_face(fixture, greys):
+    grey = greys[fixture.stem]
+    h, w = grey.shape
+    faces = detect_faces(grey)
+    assert len(faces) == 1, faces
+    b = faces[0]
+    assert 0.30 * w <= b.w <= 0.60 * w, f"face side {b.w} of a {w} px wide image"
+    assert b.w == b.h, "Haar boxes are square"
+    cx, cy = b.x + b.w / 2, b.y + b.h / 2
+    assert abs(cx - w / 2) < 0.1 * w, f"face centre x {cx} not near the middle of {w}"
+    assert 0.35 * h < cy < 0.75 * h, f"face centre y {cy} in a {h} px high portrait"
+    assert b.x >= 0 and b.y >= 0 and b.x + b.w <= w and b.y + b.h <= h
+
+
+@pytest.mark.parametrize("fixture", ALL_FIXTURES, ids=lambda p: p.stem)
+def test_full_resolution_detection_finds_nearly_the_same_face(fixture, greys):
+    grey = greys[fixture.stem]
+    fast = detect_faces(grey)
+    full = detect_faces(grey, DetectorOptions(detection_min_px=None))
+    assert len(fast) == 1 and len(full) == 1, (fast, full)
+    assert iou(fast[0], full[0]) > 0.7, (fast[0], full[0])
+
+
+def test_detect_faces_on_a_faceless_image_is_empty():
+    assert detect_faces(np.full((300, 400), 128, np.uint8)) == []
+
+
+# --------------------------------------------------------------------------- several faces
+
+
+@pytest.fixture(scope="module")
+def two_faces(tmp_path_factory):
+    """london_001_neutral at full size on the left, london_002_happy at 60% on the right."""
+    big = read_image(FIXTURES / "london_001_neutral.jpg")
+    small = cv2.resize(read_image(FIXTURES / "london_002_happy.jpg"), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    canvas = np.full((600, 960, 3), 200, np.uint8)
+    canvas[:, :600] = big
+    canvas[120:480, 600:960] = small
+    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
+    assert cv2.imwrite(str(path), canvas)
+    return path, canvas
+
+
+def test_several_faces_acquire_picks_the_larger(two_faces):
+    _, canvas = two_faces
+    face = acquire_face(canvas)
+    assert len(face.faces) == 2, face.faces
+    big, small = face.faces
+    assert big.area > small.area, "faces are listed largest first"
+    assert face.box == big
+    assert big.x + big.w / 2 < 600 < small.x + small.w / 2, "the large face is the left image, the small the right"
+    assert 0.5 < small.w / big.w < 0.7, "the right face is the 60% one"
+
+
+def test_several_faces_detected_in_any_order_still_pick_the_larger(two_faces):
+    """The same two faces with the small one on the left, where Haar may report it first."""
+    _, canvas = two_faces
+    mirrored = np.ascontiguousarray(canvas[:, ::-1])
+    face = acquire_face(mirrored)
+    assert len(face.faces) == 2
+    big, small = face.faces
+    assert face.box == big and big.area > small.area
+    assert small.x + small.w / 2 < 360 < big.x + big.w / 2, "the large face is now on the right"
+
+
+def test_several_faces_recognize_reports_all_boxes_and_uses_the_larger(two_faces):
+    path, canvas = two_faces
+    r = Recognizer().recognize(path)
+    assert len(r.faces) == 2
+    areas = [w * h for _, _, w, h in r.faces]
+    assert areas == sorted(areas, reverse=True)
+    assert r.face["box"] == r.faces[0]
+    assert r.face["box"] == acquire_face(canvas).box.to_list()
+    # the feature points lie on the chosen (left, larger) face
+    xs = [x for x, _ in r.points.values()]
+    bx, _, bw, _ = r.face["box"]
+    assert bx <= min(xs) and max(xs) <= bx + bw
+
+
+# --------------------------------------------------------------------------- chin extension, cropping, normalisation
+
+
+@pytest.mark.parametrize("box", [Box(10, 20, 100, 100), Box(0, 0, 252, 252), Box(171, 210, 65, 65), Box(3, 4, 7, 9)])
+def test_extend_to_chin_adds_the_chin_extension_to_the_height(box):
+    e = extend_to_chin(box)
+    assert (e.x, e.y, e.w) == (box.x, box.y, box.w)
+    assert e.h == int(round(box.h * (1 + CHIN_EXTENSION)))
+    assert e.h > box.h
+
+
+def test_extend_to_chin_value():
+    assert CHIN_EXTENSION == pytest.approx(0.10)
+    assert extend_to_chin(Box(10, 20, 100, 100)) == Box(10, 20, 100, 110)
+    assert extend_to_chin(Box(10, 20, 100, 100), extension=0.25) == Box(10, 20, 100, 125)
+    assert extend_to_chin(Box(10, 20, 100, 100), extension=0.0) == Box(10, 20, 100, 100)
+
+
+def test_crop_padded_inside_the_image_is_the_plain_crop():
+    img = np.random.default_rng(0).integers(0, 256, (40, 50), dtype=np.uint8)
+    np.testing.assert_array_equal(crop_padded(img, Box(5, 6, 20, 30)), img[6:36, 5:25])
+
+
+def test_crop_padded_replicates_the_border_below_and_right():
+    img = np.random.default_rng(1).integers(0, 256, (40, 50), dtype=np.uint8)
+    crop = crop_padded(img, Box(40, 30, 20, 25))  # 10 columns and 15 rows outside
+    assert crop.shape == (25, 20)
+    np.testing.assert_array_equal(crop[:10, :10], img[30:40, 40:50])
+    np.testing.assert_array_equal(crop[10:, :10], np.repeat(img[39:40, 40:50], 15, axis=0))  # last row repeated
+    np.testing.assert_array_equal(crop[:10, 10:], np.repeat(img[30:40, 49:50], 10, axis=1))  # last column repeated
+    assert (crop[10:, 10:] == img[39, 49]).all()  # the corner
+
+
+def test_crop_padded_replicates_the_border_above_and_left():
+    img = np.random.default_rng(2).integers(0, 256, (40, 50, 3), dtype=np.uint8)
+    crop = crop_padded(img, Box(-5, -7, 15, 17))
+    assert crop.shape == (17, 15, 3)
+    np.testing.assert_array_equal(crop[7:, 5:], img[0:10, 0:10])
+    np.testing.assert_array_equal(crop[:7, 5:], np.repeat(img[0:1, 0:10], 7, axis=0))
+    np.testing.assert_array_equal(crop[7:, :5], np.repeat(img[0:10, 0:1], 5, axis=1))
+    assert (crop[:7, :5] == img[0, 0]).all()
+
+
+def test_crop_padded_on_all_sides():
+    img = np.arange(12, dtype=np.uint8).reshape(3, 4)
+    crop = crop_padded(img, Box(-2, -1, 8, 5))
+    assert crop.shape == (5, 8)
+    np.testing.assert_array_equal(crop[1:4, 2:6], img)
+    np.testing.assert_array_equal(crop, cv2.copyMakeBorder(img, 1, 1, 2, 2, cv2.BORDER_REPLICATE))
+
+
+def test_normalise_gives_the_270x300_face():
+    grey = np.random.default_rng(3).integers(0, 256, (600, 600), dtype=np.uint8)
+    for box in (Box(100, 100, 252, 277), Box(0, 0, 600, 600), Box(200, 200, MIN_FACE_SIZE, 70), Box(400, 450, 250, 275)):
+        out = normalise(grey, box)
+        assert out.shape == (FACE_HEIGHT, FACE_WIDTH) == (300, 270)
+        assert out.dtype == np.uint8
+
+
+def test_normalise_keeps_the_content_in_place():
+    """A vertical ramp stays a ramp: top row dark, bottom row bright, left equals right."""
+    grey = np.tile(np.linspace(0, 255, 600).astype(np.uint8)[:, None], (1, 600))
+    out = normalise(grey, Box(0, 0, 600, 600)).astype(int)
+    assert out[0].max() < 5 and out[-1].min() > 250
+    assert (np.diff(out[:, 135]) >= 0).all()
+    assert np.abs(out[:, 0] - out[:, -1]).max() <= 1  # INTER_AREA rounding
+
+
+def test_normalise_pads_a_box_reaching_below_the_image():
+    """A chin-extended box of a cropped portrait reaches past the bottom: replicated, not stretched."""
+    grey = np.zeros((300, 300), np.uint8)
+    grey[-1] = 200  # the last row
+    out = normalise(grey, Box(0, 0, 270, 330))  # 30 rows below the image
+    assert out.shape == (300, 270)
+    assert (out[-20:] == 200).all(), "rows below the image replicate the last row"
+    assert (out[:250] == 0).all()
+
+
+@pytest.mark.parametrize("box", [Box(0, 0, MIN_FACE_SIZE - 1, MIN_FACE_SIZE + 10), Box(0, 0, 30, 30), Box(0, 0, 100, 5)])
+def test_normalise_refuses_a_box_under_the_minimum(box):
+    with pytest.raises(StepError) as info:
+        normalise(np.zeros((200, 200), np.uint8), box)
+    assert info.value.step == STEP_NORMALISATION
+    assert "too small" in info.value.reason and str(MIN_FACE_SIZE) in info.value.reason
+
+
+# --------------------------------------------------------------------------- the acquired face
+
+
+@pytest.mark.parametrize("fixture", ALL_FIXTURES, ids=lambda p: p.stem)
+def test_acquire_face_is_detection_then_chin_extension_then_normalisation(fixture):
+    img = read_image(fixture)
+    face = acquire_face(img)
+    grey = equalised_grey(img)
+    assert face.faces == tuple(detect_faces(grey))
+    assert face.box == closest_face(list(face.faces))
+    assert face.extended_box == extend_to_chin(face.box)
+    assert face.grey.shape == (FACE_HEIGHT, FACE_WIDTH) and face.grey.dtype == np.uint8
+    np.testing.assert_array_equal(face.grey, normalise(grey, face.extended_box))
+
+
+def test_acquire_face_with_no_face_is_a_face_detection_error():
+    with pytest.raises(StepError) as info:
+        acquire_face(np.full((300, 300, 3), 90, np.uint8))
+    assert info.value.step == STEP_FACE_DETECTION
+
+
+def test_face_to_input_maps_the_normalised_corners_to_the_extended_box():
+    box = Box(171, 210, 252, 252)
+    eb = extend_to_chin(box)
+    face = Face(box=box, extended_box=eb, faces=(box,), grey=np.zeros((FACE_HEIGHT, FACE_WIDTH), np.uint8))
+    out = face.to_input(np.array([[0, 0], [FACE_WIDTH, FACE_HEIGHT], [FACE_WIDTH / 2, FACE_HEIGHT / 2], [FACE_WIDTH, 0]]))
+    assert out.shape == (4, 2)
+    np.testing.assert_allclose(out[0], [eb.x, eb.y])
+    np.testing.assert_allclose(out[1], [eb.x + eb.w, eb.y + eb.h])
+    np.testing.assert_allclose(out[2], [eb.x + eb.w / 2, eb.y + eb.h / 2])
+    np.testing.assert_allclose(out[3], [eb.x + eb.w, eb.y])
+    np.testing.assert_allclose(face.to_input([10, 20]), [[eb.x + 10 * eb.w / FACE_WIDTH, eb.y + 20 * eb.h / FACE_HEIGHT]])
+
+
+def test_face_to_input_on_a_real_face_lands_on_the_same_pixels():
+    """A pixel of the normalised face and the input pixel to_input maps it to look alike."""
+    img = read_image(ALL_FIXTURES[0])
+    face = acquire_face(img)
+    grey = equalised_grey(img)
+    ys, xs = np.mgrid[20:280:20, 20:250:20]
+    pts = np.column_stack([xs.ravel(), ys.ravel()]).astype(float)
+    back = np.round(face.to_input(pts)).astype(int)
+    a = face.grey[ys.ravel(), xs.ravel()].astype(float)
+    b = grey[back[:, 1], back[:, 0]].astype(float)
+    assert np.corrcoef(a, b)[0, 1] > 0.9

@@ -1,0 +1,363 @@
+"""The `emrec` command: recognize, evaluate, train, run as a user runs them (a subprocess).
+
+Errors a user can cause (bad data, a damaged model, a wrong command) end with exit code 2 and
+one readable line, never a traceback. The taiwanese set is used in place through a manifest of
+absolute paths; nothing of it is copied.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import shutil
+import subprocess
+import sys
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import emrec
+from emrec import EMOTIONS, Recognizer, load_dataset
+from emrec.points import POINT_IDS
+from emrec.recognizer import default_model_path, sample_image_path
+from emrec.steps import STEP_NAMES
+
+REPO = Path(__file__).resolve().parents[1]
+FIXTURES = Path(__file__).parent / "fixtures"
+TIMEOUT = 600
+CONSOLE_SCRIPT = Path(sys.executable).parent / "emrec"
+
+
+def run(*args: str, cwd: Path | None = None, script: bool = False) -> subprocess.CompletedProcess:
+    cmd = [str(CONSOLE_SCRIPT)] if script else [sys.executable, "-m", "emrec.cli"]
+    return subprocess.run([*cmd, *map(str, args)], capture_output=True, text=True, timeout=TIMEOUT, cwd=cwd or REPO)
+
+
+def assert_clean_error(proc: subprocess.CompletedProcess, *words: str) -> str:
+    """Exit code 2, no traceback, one `emrec: error:` message holding every word."""
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    assert "Traceback" not in proc.stderr, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("emrec: error:")]
+    assert len(errors) == 1, proc.stderr
+    for w in words:
+        assert w in errors[0], (w, errors[0])
+    return errors[0]
+
+
+# --------------------------------------------------------------------------- recognize
+
+
+def test_recognize_without_images_uses_the_shipped_sample():
+    proc = run("recognize")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1, proc.stdout
+    sample = str(sample_image_path())
+    assert lines[0].startswith(f"{sample}: ")
+    m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", lines[0])
+    assert m, lines[0]
+    assert m.group(1) in EMOTIONS and m.group(2) in EMOTIONS
+
+
+def test_recognize_console_script_is_installed():
+    assert CONSOLE_SCRIPT.is_file(), CONSOLE_SCRIPT
+    proc = run("--version", script=True)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"emrec {emrec.__version__}"
+
+
+def test_recognize_json_of_the_sample():
+    proc = run("recognize", "--json")
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.strip().splitlines()
+    assert len(lines) == 1
+    r = json.loads(lines[0])
+    for key in ("emotion", "emotion_by_angles", "au_codes", "points", "wrinkles", "timings_ms"):
+        assert key in r, key
+    assert r["emotion"] in EMOTIONS and r["emotion_by_angles"] in EMOTIONS
+    assert set(r["au_codes"]) == {"distances", "angles"}
+    for codes in r["au_codes"].values():
+        assert set(codes) == {"roi1", "roi2"} and all(isinstance(c, int) for c in codes.values())
+    assert list(r["points"]) == list(POINT_IDS) and len(r["points"]) == 19
+    assert all(re.fullmatch(r"\d+\.\d+", pid) for pid in r["points"])
+    assert "8.3" in r["points"] and "9.15" in r["points"]
+    h, w = cv2.imread(str(sample_image_path())).shape[:2]
+    for x, y in r["points"].values():
+        assert 0 <= x < w and 0 <= y < h
+    assert set(r["wrinkles"]) == {"roi1", "roi2"} and set(r["wrinkles"].values()) <= {0, 1}
+    assert r["timings_ms"]["total"] > 0
+    # The command prints what the library computes.
+    lib = Recognizer().recognize(sample_image_path())
+    assert r["emotion"] == lib.emotion and r["au_codes"] == lib.au_codes and r["face"] == lib.face
+
+
+def test_recognize_steps_writes_every_step_image(tmp_path):
+    out = tmp_path / "steps"
+    proc = run("recognize", "--steps", out, FIXTURES / "london_002_happy.jpg")
+    assert proc.returncode == 0, proc.stderr
+    folder = out / "london_002_happy"
+    written = sorted(p.name for p in folder.iterdir())
+    assert written == sorted(f"{name}.png" for name in STEP_NAMES)
+    for name in STEP_NAMES:
+        img = cv2.imread(str(folder / f"{name}.png"))
+        assert img is not None and img.ndim == 3 and img.shape[2] == 3, name
+    assert cv2.imread(str(folder / "01_input.png")).shape == (600, 600, 3)
+    assert cv2.imread(str(folder / "08_feature_points.png")).shape == (300, 270, 3)
+    assert not [p for p in folder.iterdir() if p.name.startswith(".")], "no temporary files left"
+
+
+def test_recognize_steps_of_the_sample(tmp_path):
+    proc = run("recognize", "--steps", tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    stem = sample_image_path().stem
+    assert {p.stem for p in (tmp_path / stem).glob("*.png")} == set(STEP_NAMES)
+
+
+def test_recognize_steps_skips_a_failed_image_and_keeps_going(tmp_path):
+    empty = tmp_path / "empty.jpg"
+    empty.write_bytes(b"")
+    out = tmp_path / "steps"
+    proc = run("recognize", "--steps", out, empty, FIXTURES / "london_003_happy.jpg")
+    assert proc.returncode == 0, proc.stderr
+    assert not (out / "empty").exists()
+    assert len(list((out / "london_003_happy").glob("*.png"))) == len(STEP_NAMES)
+
+
+# --------------------------------------------------------------------------- evaluate
+
+
+@pytest.fixture()
+def london_folder(tmp_path) -> Path:
+    """neutral/ and happy/ with the six London fixtures (CC BY, already in the repository)."""
+    root = tmp_path / "london"
+    for emotion in ("neutral", "happy"):
+        (root / emotion).mkdir(parents=True)
+        for f in FIXTURES.glob(f"london_*_{emotion}.jpg"):
+            shutil.copy(f, root / emotion / f.name)
+    assert len(list(root.rglob("*.jpg"))) == 6
+    return root
+
+
+def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
+    proc = run("evaluate", london_folder, "-q")
+    assert proc.returncode == 0, proc.stderr
+    out = proc.stdout
+    for kind in ("distances", "angles"):
+        assert f"Emotion by {kind} parameters" in out
+        assert re.search(rf"AU accuracy by {kind}: ROI1 \d+\.\d\d%, ROI2 \d+\.\d\d%", out)
+    assert out.count("confusion matrix (rows: true class, columns: recognised class)") == 2
+    accuracies = re.findall(r"^accuracy (\d+\.\d\d)% \((\d+)/(\d+) images, (\d+) failed\)$", out, re.M)
+    assert len(accuracies) == 2, out
+    for pct, hits, n, failed in accuracies:
+        assert int(n) == 6 and int(failed) == 0 and 0 <= int(hits) <= 6
+        assert float(pct) == pytest.approx(100 * int(hits) / 6, abs=0.01)
+    for e in EMOTIONS:
+        assert re.search(rf"^{e}\s+\d+", out, re.M), f"confusion matrix row of {e}"
+    assert "evaluated 6 images" in out
+
+
+def test_evaluate_json_and_plots(london_folder, tmp_path):
+    plots = tmp_path / "plots"
+    proc = run("evaluate", london_folder, "--json", "--plots", plots, "-q")
+    assert proc.returncode == 0, proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["n_images"] == 6
+    assert set(report["accuracy"]) == {"distances", "angles"}
+    for kind, acc in report["accuracy"].items():
+        assert 0.0 <= acc <= 1.0
+        for roi_acc in report["roi_accuracy"][kind].values():
+            assert 0.0 <= roi_acc <= 1.0
+        matrix = np.array(report["evaluations"][kind]["matrix"])
+        assert matrix.sum() == 6
+        assert matrix.trace() == pytest.approx(acc * 6)
+    assert report["failures"] == [] and report["unlabelled"] == []
+    pngs = sorted(p.name for p in plots.glob("*.png"))
+    assert pngs == ["confusion_angles.png", "confusion_distances.png", "roc.png"]
+    for p in plots.glob("*.png"):
+        img = cv2.imread(str(p))
+        assert img is not None and min(img.shape[:2]) > 100
+
+
+def test_evaluate_scores_a_broken_image_as_failed_and_names_it(london_folder):
+    broken = london_folder / "happy" / "london_009_happy.jpg"
+    broken.write_bytes(FIXTURES.joinpath("london_001_happy.jpg").read_bytes()[:5000])
+    proc = run("evaluate", london_folder, "-q")
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert f"{broken}: read image failed:" in proc.stderr
+    assert len(re.findall(r"^accuracy .*\(\d+/7 images, 1 failed\)$", proc.stdout, re.M)) == 2
+    proc = run("evaluate", london_folder, "-q", "--json")
+    report = json.loads(proc.stdout)
+    assert report["n_images"] == 7
+    assert [f["file"] for f in report["failures"]] == [str(broken)]
+    assert report["failures"][0]["step"] == "read image"
+
+
+# --------------------------------------------------------------------------- train
+
+
+def test_train_with_two_classes_names_the_missing_emotions(london_folder, tmp_path):
+    model = tmp_path / "model.json"
+    proc = run("train", london_folder, "--out", model, "-q")
+    line = assert_clean_error(proc, "seven emotions")
+    for e in ("surprised", "sad", "fearful", "angry", "disgusted"):
+        assert e in line
+    for e in ("happy", "neutral"):
+        assert e not in line.split("none of:")[1]
+    assert not model.exists()
+
+
+@pytest.fixture(scope="module")
+def small_taiwanese(taiwanese, tmp_path_factory) -> Path:
+    """A manifest (in tmp) of 2 images per emotion of 3 persons, by absolute path into the set."""
+    ds = load_dataset(taiwanese)
+    picked, per = [], Counter()
+    for s in ds:
+        if s.subject in ("P01", "P02", "P03") and per[(s.subject, s.emotion)] < 2:
+            per[(s.subject, s.emotion)] += 1
+            picked.append(s)
+    assert Counter(s.emotion for s in picked) == {e: 6 for e in EMOTIONS}
+    manifest = tmp_path_factory.mktemp("small_taiwanese") / "manifest.csv"
+    with open(manifest, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["file", "subject", "emotion"])
+        for s in picked:
+            assert Path(s.path).is_absolute()
+            w.writerow([s.path, s.subject, s.emotion])
+    check = load_dataset(manifest)  # absolute paths in a manifest are used as they are
+    assert len(check) == 42 and not check.unlabelled
+    assert {s.path for s in check} == {s.path for s in picked}
+    return manifest
+
+
+@pytest.fixture(scope="module")
+def trained(small_taiwanese, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model") / "model.json"
+    proc = run("train", small_taiwanese, "--out", out, "-q")
+    return proc, out
+
+
+def test_train_writes_a_model(trained):
+    proc, model = trained
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert model.is_file()
+    assert f"model written to {model}" in proc.stdout
+    assert re.search(r"trained on 42 images", proc.stdout)
+    for name in ("roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"):
+        assert re.search(rf"^\s+{name}\s+C=", proc.stdout, re.M), name
+    assert not [p for p in model.parent.iterdir() if p.name != model.name], "no temporary files left"
+    loaded = emrec.EmrecModel.load(model)
+    assert loaded.metadata["trained_on"]["n_images"] == 42
+    assert loaded.metadata["trained_on"]["n_persons"] == 3
+
+
+def test_recognize_uses_the_trained_model(trained):
+    proc, model = trained
+    assert proc.returncode == 0, proc.stderr
+    image = FIXTURES / "london_001_happy.jpg"
+    out = run("recognize", "--json", "--model", model, image)
+    assert out.returncode == 0, out.stderr
+    got = json.loads(out.stdout)
+    ours = Recognizer(model).recognize(image)
+    default = Recognizer().recognize(image)
+    assert got["scores"] == json.loads(ours.to_json())["scores"]
+    assert got["emotion"] == ours.emotion and got["au_codes"] == ours.au_codes
+    assert got["scores"] != json.loads(default.to_json())["scores"], "the shipped model was used instead"
+
+
+def test_failed_training_leaves_the_model_file_untouched(trained, tmp_path, london_folder):
+    proc, model = trained
+    assert proc.returncode == 0, proc.stderr
+    target = tmp_path / "model.json"
+    shutil.copy(model, target)
+    before = target.read_bytes()
+    empty = tmp_path / "empty_folder"
+    empty.mkdir()
+    assert_clean_error(run("train", empty, "--out", target, "-q"), str(empty))
+    assert target.read_bytes() == before
+    assert_clean_error(run("train", london_folder, "--out", target, "-q"), "none of")
+    assert target.read_bytes() == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["empty_folder", "london", "model.json"]
+
+
+def _manifest_with_faceless_neutral(small_taiwanese: Path, folder: Path) -> tuple[Path, Path]:
+    """The small taiwanese manifest with its neutral images replaced by one faceless image."""
+    rows = list(csv.reader(open(small_taiwanese, newline="")))
+    faceless = folder / "faceless.png"
+    assert cv2.imwrite(str(faceless), np.full((200, 200, 3), 128, np.uint8))
+    manifest = folder / "manifest.csv"
+    with open(manifest, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(rows[0])
+        w.writerows(r for r in rows[1:] if r[2] != "neutral")
+        w.writerow([str(faceless), "P99", "neutral"])
+    return manifest, faceless
+
+
+def test_training_that_fails_after_feature_extraction_leaves_the_model_untouched(small_taiwanese, trained, tmp_path):
+    """Every emotion labelled, but the only neutral image has no face: the run extracts features,
+    then stops because nothing of one class is left; the old model stays as it was."""
+    proc, model = trained
+    assert proc.returncode == 0, proc.stderr
+    target = tmp_path / "model.json"
+    shutil.copy(model, target)
+    before = target.read_bytes()
+    manifest, _ = _manifest_with_faceless_neutral(small_taiwanese, tmp_path)
+    line = assert_clean_error(run("train", manifest, "--out", target, "-q"), "neutral")
+    assert "after feature extraction" in line
+    assert target.read_bytes() == before
+
+
+def test_training_that_fails_after_feature_extraction_says_which_images_failed(small_taiwanese, tmp_path):
+    """The images that failed a step are why a class is empty: the user must be told which and
+    at which step (as a successful run lists them), not only that no neutral image is left."""
+    manifest, faceless = _manifest_with_faceless_neutral(small_taiwanese, tmp_path)
+    proc = run("train", manifest, "--out", tmp_path / "model.json", "-q")
+    assert proc.returncode == 2
+    assert f"{faceless}: face detection failed" in proc.stderr, proc.stderr
+
+
+# --------------------------------------------------------------------------- bad models, bad commands
+
+
+def test_recognize_with_a_truncated_model_is_a_clean_error(tmp_path):
+    data = default_model_path().read_bytes()
+    broken = tmp_path / "truncated_model.json"
+    broken.write_bytes(data[: len(data) // 3])
+    line = assert_clean_error(run("recognize", "--model", broken), str(broken))
+    assert "truncated" in line or "model file" in line
+
+
+def test_recognize_with_an_altered_model_is_a_clean_error(tmp_path):
+    body = json.loads(default_model_path().read_text())
+    body["metadata"]["scaled"] = not body["metadata"].get("scaled", True)
+    altered = tmp_path / "altered.json"
+    altered.write_text(json.dumps(body))
+    assert_clean_error(run("recognize", "--model", altered), str(altered), "checksum")
+
+
+def test_recognize_with_a_missing_or_foreign_model_is_a_clean_error(tmp_path):
+    missing = tmp_path / "nope.json"
+    assert_clean_error(run("recognize", "--model", missing), str(missing), "does not exist")
+    foreign = tmp_path / "foreign.json"
+    foreign.write_text('{"hello": "world"}')
+    assert_clean_error(run("recognize", "--model", foreign), str(foreign), "not an emrec model")
+    assert_clean_error(run("evaluate", FIXTURES, "--model", foreign, "-q"), str(foreign))
+
+
+def test_evaluate_a_missing_dataset_is_a_clean_error(tmp_path):
+    assert_clean_error(run("evaluate", tmp_path / "nowhere", "-q"), "does not exist")
+
+
+@pytest.mark.parametrize("args", [[], ["bogus"], ["recognize", "--bogus"], ["train"], ["train", "data"]],
+                         ids=["no args", "unknown command", "unknown option", "train without data", "train without --out"])
+def test_bad_command_lines_are_usage_errors(args):
+    proc = run(*args)
+    assert proc.returncode == 2
+    assert proc.stderr.startswith("usage: emrec"), proc.stderr
+    assert "error:" in proc.stderr and "Traceback" not in proc.stderr
+    assert proc.stdout == ""
