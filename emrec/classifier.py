@@ -89,7 +89,7 @@ def train_svm(
     if fixed is not None:
         C, gamma = fixed
         svc = _svc(C, gamma).fit(X, y)
-        return TrainedSVM(svc, C, gamma, "fixed parameters (thesis Table 6.5)", None)
+        return TrainedSVM(svc, C, gamma, "fixed parameters", None)
     if groups is not None:
         cv = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
         how = f"grid search, {k}-fold cross-validation, person-grouped"

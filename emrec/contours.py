@@ -3,7 +3,7 @@ contours (Algorithm 3), facial components and wrinkles."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -53,6 +53,7 @@ class ContourResult:
     wrinkle_contours : {"roi1", "roi2"} contours classified as wrinkles.
     wrinkles : {"roi1": 0/1, "roi2": 0/1} the wrinkle states (Table 5.4).
     regions : the zones used, division lines placed on this face.
+    sources : {component name: indices (in contours[roi]) of the contours its main piece comes from}.
     """
 
     edges: dict[str, np.ndarray]
@@ -62,6 +63,7 @@ class ContourResult:
     wrinkle_contours: dict[str, list[np.ndarray]]
     wrinkles: dict[str, int]
     regions: Regions
+    sources: dict[str, frozenset[int]] = field(default_factory=dict)
 
 
 def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
@@ -123,13 +125,6 @@ def permitted_contours(contours: list[np.ndarray], zone: Rect, share: float = PE
     return [c for c in contours if np.count_nonzero(zone.contains(c)) > share * len(c)]
 
 
-def _majority_in(contour: np.ndarray, zones: tuple[Rect, ...]) -> bool:
-    inside = np.zeros(len(contour), dtype=bool)
-    for z in zones:
-        inside |= z.contains(contour)
-    return np.count_nonzero(inside) > PERMITTED_SHARE * len(contour)
-
-
 def _gap_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float, reach: int = 18) -> float | None:
     """The row between two features: few edges on it, many within `reach` above and below.
 
@@ -183,18 +178,18 @@ def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions
 
 
 def _touches_outer(name: str, box: tuple[int, int, int, int], zone: Rect) -> bool:
-    """Does the piece (bounding box x, y, x1, y1) reach the zone's side towards the face outline,
-    or the brow zone's top?
+    """Does the piece (bounding box x, y, x1, y1) reach a side of its zone, or the brow zone's top?
 
     The face outline, ears and hair at the temples and on the forehead enter the permitted zone
-    from outside and run to its border; brows and eyes lie inside it (Figure 5.5). Section 6.2.3:
-    the outline became the outer eye corner and brow end, hair merged with the brows.
+    from outside and run to its border; brows and eyes lie inside it (Figure 5.5). At the centre
+    line a piece that reaches it is the nose bridge or the frown between the brows: no eye and
+    (but for its contour running on across) no brow reaches the face's middle. Section 6.2.3:
+    the outline became the outer eye corner and brow end, hair merged with the brows, shadow
+    between the brows and eyes shifted the inner points.
     """
     x0, y0, x1, _ = box
     side = 1.5
-    if name.startswith("right_") and x0 <= zone.x + side:
-        return True
-    if name.startswith("left_") and x1 >= zone.x1 - side:
+    if x0 <= zone.x + side or x1 >= zone.x1 - side:
         return True
     return name.endswith("brow") and y0 <= zone.y + side
 
@@ -204,7 +199,7 @@ def _box(piece: np.ndarray) -> tuple[int, int, int, int]:
     return x, y, x + w - 1, y + h - 1
 
 
-def _component(name: str, parts: list[np.ndarray], regions: Regions) -> np.ndarray:
+def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions) -> tuple[np.ndarray, frozenset[int]]:
     """One facial component from the contour pieces clipped to its zone.
 
     The thesis takes every point of the zone (5.2.2); a zone also holds what lies beside the
@@ -216,22 +211,24 @@ def _component(name: str, parts: list[np.ndarray], regions: Regions) -> np.ndarr
     touches the border the zone's points are used as the thesis does.
     """
     if not parts:
-        return np.empty((0, 2), dtype=np.int32)
+        return np.empty((0, 2), dtype=np.int32), frozenset()
+    sources = [i for i, _ in parts]
+    pieces = [p for _, p in parts]
     if name in ROI2_COMPONENTS:
         # Nose and mouth keep the thesis's whole zone: the widest piece of the mouth zone was no
         # better a mouth on taiwanese (the lower lip of an open mouth is a piece of its own).
-        return np.vstack(parts)
+        return np.vstack(pieces), frozenset(sources)
     zone = regions.components[name]
-    boxes = [_box(p) for p in parts]
-    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)] or list(range(len(parts)))
+    boxes = [_box(p) for p in pieces]
+    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)] or list(range(len(pieces)))
     main = max(inner, key=lambda i: boxes[i][2] - boxes[i][0])
     x0, y0, x1, y1 = boxes[main]
     reach = DOMINANT_REACH * (x1 - x0)
     keep = [
-        parts[i] for i in inner
+        i for i in inner
         if boxes[i][0] <= x1 and boxes[i][2] >= x0 and boxes[i][1] <= y1 + reach and boxes[i][3] >= y0 - reach
     ]
-    return np.vstack(keep)
+    return np.vstack([pieces[i] for i in keep]), frozenset(sources[i] for i in keep)
 
 
 def _shifted(zone: Rect, dy: float) -> Rect:
@@ -291,6 +288,8 @@ def detect_contours(
             for i in used:
                 piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
                 if len(piece):
-                    components[name].append(piece)
-    merged = {name: _component(name, parts, regions) for name, parts in components.items()}
-    return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions)
+                    components[name].append((int(i), piece))
+    built = {name: _component(name, parts, regions) for name, parts in components.items()}
+    merged = {name: pts for name, (pts, _) in built.items()}
+    sources = {name: src for name, (_, src) in built.items()}
+    return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions, sources)

@@ -131,4 +131,38 @@ def contour_points(result: ContourResult) -> FeaturePoints:
     p["8.2"] = middle_extreme(lips, mid, upper=False)
     # Nose: the lowest point of the nose component near the mouth's middle line.
     p["9.15"] = middle_extreme(c["nose"], mid, upper=False, tolerance=6)
+    _check_plausible(c, p)
     return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+
+
+#: Smallest height of a brow's middle (4.3, 4.4) above its upper lid (3.1, 3.2), face pixels
+#: (taiwanese and London faces: median 27, 1st percentile 7). Less means the "brow" is the lid
+#: itself, cut off by the division line where the brow is hidden (hair, shadow): a wrong answer.
+MIN_BROW_ABOVE_LID = 6
+#: Smallest eye and mouth widths, shares of the face width: narrower "components" are a mole or
+#: a strand of hair, not the feature (eyes are ~16%, mouths ~40% of a Haar face).
+MIN_EYE_WIDTH = 0.035
+MIN_MOUTH_WIDTH = 0.15
+#: How far below the upper lip the nose's lowest point may be found (face pixels) before the two
+#: are taken to be one contour (the upper lip counted among the nose, section 6.2.3).
+NOSE_LIP_OVERLAP = 3
+
+
+def _check_plausible(c: dict[str, np.ndarray], p: dict[str, np.ndarray]) -> None:
+    """Refuse points that can't be the features (never a silent wrong answer), naming why."""
+    from .constants import FACE_WIDTH
+
+    problems = []
+    for side, brow, lid in (("right", "4.4", "3.2"), ("left", "4.3", "3.1")):
+        if p[lid][1] - p[brow][1] < MIN_BROW_ABOVE_LID:
+            problems.append(f"the {side} brow is not above the {side} eye (hidden, or merged with the lid)")
+        width = np.ptp(c[f"{side}_eye"][:, 0])
+        if width < MIN_EYE_WIDTH * FACE_WIDTH:
+            problems.append(f"the {side} eye is {width:.0f} px wide, too narrow for an eye")
+    width = abs(p["8.3"][0] - p["8.4"][0])
+    if width < MIN_MOUTH_WIDTH * FACE_WIDTH:
+        problems.append(f"the mouth is {width:.0f} px wide, too narrow for a mouth")
+    if p["9.15"][1] > p["8.1"][1] + NOSE_LIP_OVERLAP:
+        problems.append("the nose's lowest point is below the upper lip")
+    if problems:
+        raise StepError(STEP_FEATURE_DETECTION, "; ".join(problems))

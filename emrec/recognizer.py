@@ -337,7 +337,7 @@ class Recognizer:
         extra_combinations: bool = True,
         scaled: bool = True,
         symmetric: str = "separate",
-        fixed_parameters: bool = False,
+        fixed_parameters: bool | dict[str, tuple[float, float]] = False,
         n_jobs: int | None = None,
         progress: Callable[[Iterable], Iterable] | None = None,
         features: dict[str, Parameters] | None = None,
@@ -348,7 +348,8 @@ class Recognizer:
         scaled : divide distances by 250 and angles by 360 (6.2.4, "Parameter Scaling").
         symmetric : "separate" keeps right and left parameters apart (the thesis's choice),
             "averaged" replaces each pair by its mean (its comparison, 6.2.4).
-        fixed_parameters : skip the grid search and use the thesis's Table 6.5 values.
+        fixed_parameters : skip the grid search: True uses the thesis's Table 6.5 values, a dict
+            {svm name: (C, gamma)} the given ones (SVMs it doesn't name are searched).
         features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
         Images where a step fails are left out of training and listed in the report.
         """
@@ -388,7 +389,9 @@ class Recognizer:
                 y = np.array([codes[e] for e in emotions])
                 svms[name] = self._fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters)
         X, labels = facs.emotion_training_table(extra_combinations)
-        svms["emotion"] = self._fit("emotion", X, np.array(labels), None, folds, seed, n_jobs, fixed_parameters)
+        # Its table has seven rows per emotion with the extra combinations (one without), so at
+        # most seven folds; that is the table's size, not a small training set worth a warning.
+        svms["emotion"] = self._fit("emotion", X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "emrec_format": "contour points, thesis parameters",
@@ -409,7 +412,10 @@ class Recognizer:
 
     @staticmethod
     def _fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters) -> TrainedSVM:
-        fixed = FIXED_PARAMETERS[name] if fixed_parameters else None
+        if isinstance(fixed_parameters, dict):
+            fixed = fixed_parameters.get(name)
+        else:
+            fixed = FIXED_PARAMETERS[name] if fixed_parameters else None
         _, counts = np.unique(y, return_counts=True)
         if fixed is None and counts.min() < 2:
             log.warning("%s: fewer than 2 images in a class; using the thesis's fixed C and gamma (Table 6.5)", name)

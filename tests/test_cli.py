@@ -246,12 +246,15 @@ def test_train_writes_a_model(trained):
     assert "Traceback" not in proc.stderr
     assert model.is_file()
     assert f"model written to {model}" in proc.stdout
-    assert re.search(r"trained on 42 images", proc.stdout)
+    trained_on = re.search(r"trained on (\d+) images", proc.stdout)
+    failed = re.findall(r"^  \S+: .+ failed: ", proc.stderr, re.M)  # one line per image that failed a step
+    assert trained_on and int(trained_on[1]) + len(failed) == 42, proc.stderr
     for name in ("roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"):
         assert re.search(rf"^\s+{name}\s+C=", proc.stdout, re.M), name
     assert not [p for p in model.parent.iterdir() if p.name != model.name], "no temporary files left"
     loaded = emrec.EmrecModel.load(model)
-    assert loaded.metadata["trained_on"]["n_images"] == 42
+    assert loaded.metadata["trained_on"]["n_images"] == int(trained_on[1])
+    assert loaded.metadata["trained_on"]["n_failed"] == len(failed)
     assert loaded.metadata["trained_on"]["n_persons"] == 3
 
 

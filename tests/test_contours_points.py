@@ -66,7 +66,9 @@ def test_the_19_points_are_where_a_face_has_them(analysed):
     y = {k: v[1] for k, v in p.coords.items()}
     # Person's right on the image's left: outer < inner corner of the right eye < inner < outer of the left.
     assert x["3.12"] < x["3.8"] < FACE_WIDTH / 2 < x["3.11"] < x["3.7"]
-    assert x["4.6"] < x["4.2"] < FACE_WIDTH / 2 < x["4.1"] < x["4.5"]
+    # A brow contour that runs on across the face's middle (brows close together, a frown) is
+    # clipped at the centre line, so the inner brow ends may lie on it.
+    assert x["4.6"] < x["4.2"] <= FACE_WIDTH / 2 <= x["4.1"] < x["4.5"]
     assert x["8.4"] < x["8.3"]
     # Brows above eyes, eyes above the split, nose above the mouth, upper lip above lower lip.
     for brow, eye in (("4.4", "3.2"), ("4.3", "3.1")):

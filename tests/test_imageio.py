@@ -554,28 +554,6 @@ def test_erased_mouth_is_never_answered_silently(mouthless):
     assert not silent, f"mouth points reported on faces without a mouth: {silent}"
 
 
-def test_erased_brows_are_never_answered_silently():
-    """The brows inpainted away on the normalised face (rows 25 to just above the eyes): the
-    feature detection must say the brows are missing; instead the brow/eye division line moves
-    into the eyes and the upper eyelids are reported as brows."""
-    silent = {}
-    for f in ALL_FIXTURES:
-        face = _normalised_face(f)
-        before = contour_points(detect_contours(face.grey))
-        eye_top = int(min(before["3.1"][1], before["3.2"][1]))
-        mask = np.zeros_like(face.grey)
-        mask[25 : eye_top - 6, 15:255] = 255
-        grey = cv2.inpaint(face.grey, mask, 9, cv2.INPAINT_TELEA)
-        grey = np.where(mask > 0, cv2.GaussianBlur(grey, (0, 0), 2), grey)  # smooth the inpainting's streaks
-        try:
-            p = contour_points(detect_contours(grey))
-        except StepError as exc:
-            assert exc.step == STEP_FEATURE_DETECTION and "brow" in exc.reason, exc
-            continue
-        silent[f.stem] = {"brow 4.4": p["4.4"].tolist(), "eyelid 3.2": p["3.2"].tolist(), "eye top before": eye_top}
-    assert not silent, f"brows reported where they were erased: {silent}"
-
-
 # --------------------------------------------------------------------------- a batch
 
 

@@ -89,7 +89,7 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     rec = Recognizer(model=None)
     report = rec.train(train, grouped=True, folds=5)
     assert report.n_images + report.n_failed == len(train)
-    assert report.n_failed < 0.02 * len(train)
+    assert report.n_failed < 0.10 * len(train)  # no face, or feature points refused as implausible
     assert set(report.svms) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"}
     path = rec.model.save(tmp_path / "model.json")
     evaluation = Recognizer(path).evaluate(test)

@@ -1,0 +1,161 @@
+"""The row schema of batch results: one flat row per face, with named columns.
+
+After OpenFace's output (one row per frame and face, columns such as ``face_id``, ``success``,
+``x_0`` ... ``y_67``), a batch result is a table a scientist loads with one line of pandas.
+A row is a face of an image; an image whose recognition failed is one row with the error.
+
+Columns, in order (``{kind}`` is distances or angles, ``{roi}`` roi1 or roi2, ``{pid}`` an MPEG-4
+point id such as 4.1, ``{class}`` one of the model's classes):
+
+=============================  ===========  ==============================================================
+file                           string       absolute path of the image (the key of resuming)
+face                           int32        index of the face in the image, largest first (0: the closest
+                                            face, Algorithm 2; failed images too)
+success                        bool         False: the row holds an error and no results
+error_step, error_reason       string       the step that failed (StepError.step) and why; null on success
+faces_found                    int32        number of faces the detector found
+face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.face["box"])
+extended_x ... extended_h      int32        the box extended over the chin (Result.face["extended_box"])
+emotion, emotion_by_angles     string       the emotion by distance and by angle parameters
+au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25
+wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
+x_{pid}, y_{pid}               float64      the 19 feature points in input pixels
+{kind}_{name}                  float64      the parameters (Table 5.2, equation 5.2), raw face pixels / degrees
+score_{kind}_{svm}_{class}     float64      decision value per class of each SVM ({svm}: roi1, roi2, emotion)
+time_{stage}_ms                float64      milliseconds per stage (Result.timings_ms)
+=============================  ===========  ==============================================================
+
+The score columns depend on the model's classes, so the schema is made for a model
+(`result_schema`); every other column is fixed by the thesis's constants.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import pyarrow as pa
+
+from ..errors import StepError
+from ..parameters import ANGLES, DISTANCES, PARAMETER_TYPES, ROIS
+from ..points import POINT_IDS
+
+#: Stages of Result.timings_ms, in pipeline order. The core has no constant for them; a test
+#: (test_timing_stages_match_the_core) keeps this list and Recognizer.recognize in step.
+TIMING_STAGES = ("read", "face_acquisition", "contours", "feature_points", "parameters", "classification", "total")
+
+#: The SVMs whose scores are kept, per parameter type: the two ROI SVMs and the emotion SVM.
+SCORE_SVMS = (*ROIS, "emotion")
+
+#: Error step of a file whose recognition raised something other than a StepError (a bug, a
+#: library failure): it still becomes a row, never a stopped batch.
+STEP_INTERNAL = "internal error"
+#: Error step of a file whose worker process died (a crash in native code, memory exhausted).
+STEP_WORKER = "worker"
+
+_BOX = ("x", "y", "w", "h")
+
+_HEAD: tuple[tuple[str, pa.DataType], ...] = (
+    ("file", pa.string()),
+    ("face", pa.int32()),
+    ("success", pa.bool_()),
+    ("error_step", pa.string()),
+    ("error_reason", pa.string()),
+    ("faces_found", pa.int32()),
+    *((f"face_{c}", pa.int32()) for c in _BOX),
+    *((f"extended_{c}", pa.int32()) for c in _BOX),
+    ("emotion", pa.string()),
+    ("emotion_by_angles", pa.string()),
+    *((f"au_code_{kind}_{roi}", pa.int64()) for kind in PARAMETER_TYPES for roi in ROIS),
+    *((f"wrinkle_{roi}", pa.int8()) for roi in ROIS),
+    *((f"{axis}_{pid}", pa.float64()) for pid in POINT_IDS for axis in ("x", "y")),
+)
+
+
+def parameter_names(kind: str) -> tuple[str, ...]:
+    """Names of the distance or angle parameters of both ROIs (the wrinkle states are columns of their own)."""
+    table = DISTANCES if kind == "distances" else ANGLES
+    return tuple(name for roi in ROIS for name, *_ in table[roi])
+
+
+def score_classes(model) -> dict[str, dict[str, list[str]]]:
+    """{kind: {svm: [class, ...]}} of an EmrecModel, as the class labels appear in Result.scores."""
+    out: dict[str, dict[str, list[str]]] = {}
+    for kind in PARAMETER_TYPES:
+        out[kind] = {}
+        for svm in SCORE_SVMS:
+            name = "emotion" if svm == "emotion" else f"{svm}_{kind}"
+            out[kind][svm] = [str(c) for c in model.svms[name].classes]
+    return out
+
+
+def result_schema(model) -> pa.Schema:
+    """The Arrow schema of the rows of recognitions with `model` (an EmrecModel)."""
+    fields = [pa.field(n, t) for n, t in _HEAD]
+    fields += [pa.field(f"{kind}_{n}", pa.float64()) for kind in PARAMETER_TYPES for n in parameter_names(kind)]
+    fields += [
+        pa.field(f"score_{kind}_{svm}_{c}", pa.float64())
+        for kind, per_svm in score_classes(model).items() for svm, classes in per_svm.items() for c in classes
+    ]
+    fields += [pa.field(f"time_{stage}_ms", pa.float64()) for stage in TIMING_STAGES]
+    return pa.schema(fields)
+
+
+def result_rows(file: str, result) -> list[dict[str, Any]]:
+    """The rows of one Result: today one, face 0, the closest face (a later core returns every face).
+
+    `file` is the key the row is stored under (the absolute path given to the batch).
+    """
+    row: dict[str, Any] = {
+        "file": file, "face": 0, "success": True, "error_step": None, "error_reason": None,
+        "faces_found": len(result.faces),
+    }
+    row.update(zip((f"face_{c}" for c in _BOX), result.face["box"]))
+    row.update(zip((f"extended_{c}" for c in _BOX), result.face["extended_box"]))
+    row["emotion"] = result.emotion
+    row["emotion_by_angles"] = result.emotion_by_angles
+    for kind, codes in result.au_codes.items():
+        for roi, code in codes.items():
+            row[f"au_code_{kind}_{roi}"] = code
+    for roi, state in result.wrinkles.items():
+        row[f"wrinkle_{roi}"] = state
+    for pid, (x, y) in result.points.items():
+        row[f"x_{pid}"], row[f"y_{pid}"] = x, y
+    for kind, values in (("distances", result.distances), ("angles", result.angles)):
+        for name, value in values.items():
+            if not name.startswith("wrinkle_"):  # the wrinkle states have their own columns
+                row[f"{kind}_{name}"] = value
+    for kind, per_svm in result.scores.items():
+        for svm, scores in per_svm.items():
+            for cls, score in scores.items():
+                row[f"score_{kind}_{svm}_{cls}"] = score
+    for stage, ms in result.timings_ms.items():
+        row[f"time_{stage}_ms"] = ms
+    return [row]
+
+
+def error_row(file: str, step: str, reason: str) -> dict[str, Any]:
+    """The row of an image that failed: its error, no results (face 0: the image's first face)."""
+    return {"file": file, "face": 0, "success": False, "error_step": step, "error_reason": reason}
+
+
+def step_error_row(file: str, exc: StepError) -> dict[str, Any]:
+    return error_row(file, exc.step, exc.reason)
+
+
+def unexpected_error_row(file: str, exc: BaseException) -> dict[str, Any]:
+    return error_row(file, STEP_INTERNAL, f"{type(exc).__name__}: {exc}")
+
+
+def rows_table(rows: list[dict[str, Any]], schema: pa.Schema) -> pa.Table:
+    """An Arrow table of rows in `schema`; raises ValueError naming keys the schema lacks (a core change)."""
+    names = set(schema.names)
+    unknown = sorted({k for r in rows for k in r} - names)
+    if unknown:
+        raise ValueError(f"result fields without a batch column: {', '.join(unknown)} (update emrec/batch/rows.py)")
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def normalise_path(path: str | os.PathLike) -> str:
+    """The key a file is stored under: its absolute, normalised path (symlinks kept: they are inputs of their own)."""
+    return os.path.abspath(os.fspath(path))

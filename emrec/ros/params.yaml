@@ -1,0 +1,18 @@
+# Parameters of the emrec ROS 2 node:  emrec ros2 --params-file params.yaml
+# (or: emrec ros2 --ros-args --params-file params.yaml -p name:=value). The same parameters are
+# ROS 1's private parameters (start.launch). All are read once, at start-up.
+emrec:
+  ros__parameters:
+    # model file written by `emrec train`, or "default" for the model shipped with emrec
+    model: default
+    # feature-point backend: "contour" (the thesis's contour points, Algorithm 4)
+    points: contour
+    # the only folders paths on emrec_path may name (symbolic links resolved; relative paths are
+    # taken inside them); not set: any file the node can read. For example:
+    # data_roots: ["/srv/faces", "/home/robot/images"]
+    # sensor_msgs/Image topic to recognise (bgr8, rgb8, mono8, bgra8, rgba8, mono16); "": off
+    image_topic: ""
+    # publish the input with face box, feature points and emotion on emrec/image
+    publish_image: false
+    # seconds between log lines of the processing rate (0: no rate log)
+    rate_log_interval: 10.0

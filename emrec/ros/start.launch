@@ -1,0 +1,26 @@
+<!-- The emrec node on ROS 1, as in the thesis (appendix E.2): roslaunch emrec start.launch
+     (or roslaunch /path/to/emrec/ros/start.launch), once this folder is on ROS_PACKAGE_PATH and
+     EMREC_PYTHON is set: the shell lines the print-env option of `emrec ros1` prints (docs/ros.md). Each argument sets the node's
+     private parameter of the same name: roslaunch emrec start.launch image_topic:=/camera/image_raw
+
+     The node runs on the Python that has emrec installed (numpy 2, OpenCV 5), not on Debian's
+     python3 that runs roslaunch: launch-prefix puts that Python, the "python" argument, in front
+     of the emrec_ros1_node script. -->
+<launch>
+  <arg name="python" default="$(optenv EMREC_PYTHON python3)" doc="the Python that has emrec installed, e.g. /path/to/.venv/bin/python"/>
+  <arg name="model" default="default" doc="model file written by `emrec train`, or default (the shipped model)"/>
+  <arg name="points" default="contour" doc="feature-point backend"/>
+  <arg name="data_roots" default="[]" doc="YAML list of the only folders paths on emrec_path may name, e.g. [/srv/faces]; []: any path"/>
+  <arg name="image_topic" default="" doc="sensor_msgs/Image topic to recognise; empty: off"/>
+  <arg name="publish_image" default="false" doc="publish the annotated image on emrec/image"/>
+  <arg name="rate_log_interval" default="10.0" doc="seconds between processing-rate log lines (0: off)"/>
+
+  <node pkg="emrec" type="emrec_ros1_node" name="emrec" output="screen" launch-prefix="$(arg python)">
+    <param name="model" type="str" value="$(arg model)"/>
+    <param name="points" type="str" value="$(arg points)"/>
+    <param name="data_roots" type="yaml" value="$(arg data_roots)"/>
+    <param name="image_topic" type="str" value="$(arg image_topic)"/>
+    <param name="publish_image" type="bool" value="$(arg publish_image)"/>
+    <param name="rate_log_interval" type="double" value="$(arg rate_log_interval)"/>
+  </node>
+</launch>

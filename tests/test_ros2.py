@@ -1,0 +1,204 @@
+"""The emrec ROS 2 node on real middleware (rclpy, Fast DDS): no mocks.
+
+The node runs as `emrec ros2` in its own process; the client is a separate rclpy process, as a
+robot's node would be. Discovery is confined to this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=
+LOCALHOST) and to a domain id of this test run only, so that other ROS 2 processes on the machine
+(other engineers' tests) neither see nor disturb ours. Every process is stopped by its PID.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import os
+import random
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from test_ros_common import (
+    STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request, check_bad_then_good, check_burst, check_image_answer,
+    check_path_answer, image_request_for, make_test_data, path_request, run_client,
+)
+
+pytestmark = pytest.mark.skipif(importlib.util.find_spec("rclpy") is None,
+                                reason="ROS 2 (rclpy) is not installed: pip install 'emrec[ros2]'")
+
+CAMERA = "/emrec_test/camera"
+
+#: A client written for the thesis's node: publish a path on emrec_path, listen on emrec. It also
+#: listens on emrec/result and emrec/image and publishes images, for the checks beyond the thesis.
+CLIENT = r'''
+import array, json, sys, time
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from sensor_msgs.msg import Image
+from std_msgs.msg import String
+
+REQUEST_TIMEOUT, CAMERA = float(sys.argv[1]), sys.argv[2]
+requests = json.load(open(sys.argv[3]))
+rclpy.init()
+node = Node("emrec_test_client")
+emotions, results, annotated = [], [], []
+path_pub = node.create_publisher(String, "emrec_path", 10)
+image_pub = node.create_publisher(Image, CAMERA, QoSProfile(depth=50))
+node.create_subscription(String, "emrec", lambda m: emotions.append(m.data), 10)
+node.create_subscription(String, "emrec/result", lambda m: results.append(json.loads(m.data)), 10)
+node.create_subscription(Image, "emrec/image", lambda m: annotated.append([m.header.stamp.sec, m.header.stamp.nanosec]), 1)
+
+def spin_until(done, timeout):
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    return done()
+
+def make_image(r):
+    msg = Image(height=r["height"], width=r["width"], encoding=r["encoding"], step=r["width"] * 3)
+    msg.data = array.array("B", pixels(r["raw"]))
+    msg.header.stamp.sec, msg.header.stamp.nanosec = r["stamp"]
+    msg.header.frame_id = r["frame_id"]
+    return msg
+
+pixels = lambda path, cache={}: cache.setdefault(path, open(path, "rb").read())
+images = any(r["op"] in ("image", "burst") for r in requests)
+matched = lambda: (path_pub.get_subscription_count() >= 1 and node.count_publishers("/emrec") >= 1
+                   and node.count_publishers("/emrec/result") >= 1
+                   and (not images or image_pub.get_subscription_count() >= 1))
+if not spin_until(matched, REQUEST_TIMEOUT):
+    sys.exit("the emrec node was not discovered")
+spin_until(lambda: False, 1.0)  # let the node's writers match our readers too
+
+replies = []
+for r in requests:
+    del emotions[:], results[:], annotated[:]
+    if r["op"] == "burst":  # images back to back, faster than the node recognises them
+        sent = []
+        for i in range(r["count"]):
+            r["stamp"] = [r["stamp"][0], i]
+            msg = make_image(r)
+            image_pub.publish(msg)
+            sent.append(list(r["stamp"]))
+        stamps = lambda: [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"]] for m in list(results)
+                          if m["input"] == "image"]
+        deadline, quiet, seen = time.monotonic() + REQUEST_TIMEOUT, time.monotonic(), 0
+        while time.monotonic() - quiet < 3.0 and time.monotonic() < deadline:  # until 3 s without a result
+            spin_until(lambda: len(stamps()) > seen, 0.2)
+            if len(stamps()) > seen:
+                quiet, seen = time.monotonic(), len(stamps())
+        replies.append({"sent": sent, "answered": stamps()})
+        continue
+    if r["op"] == "path":
+        mine = lambda m: m["input"] == "path" and m["source"] == r["data"].strip()
+        path_pub.publish(String(data=r["data"]))
+        publish_again = None
+    else:
+        msg = make_image(r)
+        mine = lambda m: m["input"] == "image" and m["header"]["stamp"] == {"sec": r["stamp"][0], "nanosec": r["stamp"][1]}
+        publish_again = lambda: image_pub.publish(msg)  # the node takes camera images best effort
+    found = lambda: next((m for m in results if mine(m)), None)
+    deadline = time.monotonic() + REQUEST_TIMEOUT
+    while found() is None and time.monotonic() < deadline:
+        if publish_again:
+            publish_again()
+        spin_until(lambda: found() is not None, 2.0)
+    result = found()
+    if result is not None and result["ok"] and r["op"] == "path":
+        spin_until(lambda: emotions, 10.0)  # emrec and emrec/result are separate topics
+    if r["op"] == "image":
+        spin_until(lambda: r["stamp"] in annotated, 10.0)
+    spin_until(lambda: False, 0.5)  # anything else that comes on emrec for this request
+    replies.append({"result": result, "emotions": list(emotions), "annotated": list(annotated)})
+print("REPLIES " + json.dumps(replies), flush=True)
+node.destroy_node()
+rclpy.shutdown()
+'''
+
+
+@pytest.fixture(scope="module")
+def ros2_env(tmp_path_factory):
+    home = tmp_path_factory.mktemp("ros2_home")
+    env = dict(os.environ)
+    for var in ("ROS_LOCALHOST_ONLY", "ROS_STATIC_PEERS", "FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE"):
+        env.pop(var, None)
+    env.update({
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "ROS_DOMAIN_ID": str(random.SystemRandom().randint(100, 200)),
+        "RMW_IMPLEMENTATION": "rmw_fastrtps_cpp",
+        "ROS_HOME": str(home), "ROS_LOG_DIR": str(home / "log"),
+        "PYTHONUNBUFFERED": "1", "RCUTILS_COLORIZED_OUTPUT": "0",
+    })
+    return env
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return make_test_data(tmp_path_factory.mktemp("ros2_data"))
+
+
+def start_node(env: dict, log: Path, *args: str) -> ManagedProcess:
+    node = ManagedProcess([sys.executable, "-m", "emrec.cli", "ros2", *args], env, log)
+    node.wait_for(r"emrec node ready", STARTUP_TIMEOUT)
+    return node
+
+
+@pytest.fixture(scope="module")
+def node(ros2_env, data, tmp_path_factory):
+    """The node, its parameters from a parameter file: data_roots, a camera topic, annotated images."""
+    tmp = tmp_path_factory.mktemp("ros2_node")
+    params = tmp / "params.yaml"
+    params.write_text(yaml.safe_dump({"emrec": {"ros__parameters": {
+        "data_roots": [str(data["root"])], "image_topic": CAMERA, "publish_image": True, "rate_log_interval": 1.0}}}))
+    proc = start_node(ros2_env, tmp / "node.log", "--params-file", str(params))
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+def client(requests, env, tmp_path, name="client"):
+    return run_client([sys.executable, "-c", CLIENT, "60", CAMERA], requests, env, tmp_path, name)
+
+
+def test_path_on_emrec_path_gets_the_emotion_on_emrec(node, ros2_env, data, tmp_path):
+    reply, = client([path_request(data["good"])], ros2_env, tmp_path)
+    check_path_answer(reply, data, data["good"])
+    assert node.alive()
+
+
+def test_image_message_gets_a_result_with_its_stamp(node, ros2_env, data, tmp_path):
+    stamp = (1_700_000_123, 456_789)
+    reply, = client([image_request_for(data, stamp)], ros2_env, tmp_path)
+    check_image_answer(reply, data, stamp)
+    node.wait_for(r"processed \d+ inputs?.*camera images dropped while busy", 30)  # the rate log
+
+
+def test_images_faster_than_recognition_are_dropped(node, ros2_env, data, tmp_path):
+    reply, = client([burst_request(data, 1_700_000_500)], ros2_env, tmp_path)
+    check_burst(reply, node, counted_by_node=False)
+    assert node.alive()
+
+
+def test_bad_paths_get_errors_and_the_node_answers_the_next_good_one(node, ros2_env, data, tmp_path):
+    replies = client(bad_then_good_requests(data), ros2_env, tmp_path)
+    check_bad_then_good(replies, data)
+    assert node.alive()
+    log = node.output()
+    assert "outside the node's data_roots" in log and "does not exist" in log  # warnings in the node's log
+
+
+def test_ros_args_set_parameters_and_errors_end_the_command_cleanly(ros2_env, data, tmp_path):
+    # A second node, on a domain of its own: the module's node (same name, same topics) is still running.
+    ros2_env = dict(ros2_env, ROS_DOMAIN_ID=str(int(ros2_env["ROS_DOMAIN_ID"]) + 1))
+    # -p on the command line: data_roots of the outside folder only, so the shipped data root is refused
+    outside_root = str(Path(data["outside"]).parent)
+    with start_node(ros2_env, tmp_path / "node.log", "--ros-args", "-p", f"data_roots:=[{outside_root}]") as node:
+        refused, good = client([path_request(data["good"]), path_request(data["outside"])], ros2_env, tmp_path)
+        assert refused["result"]["error"]["reason"].startswith("outside the node's data_roots") and refused["emotions"] == []
+        check_path_answer(good, data, data["outside"])
+    bad = ManagedProcess([sys.executable, "-m", "emrec.cli", "ros2", "--ros-args", "-p", "points:=nonsense"],
+                         ros2_env, tmp_path / "bad.log")
+    with bad:
+        assert bad.proc.wait(STARTUP_TIMEOUT) == 2
+    assert "emrec: error: points:" in bad.output() and "Traceback" not in bad.output()
