@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test benchmark clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark experiment clean
 
 setup:
 	tools/setup.sh
@@ -17,6 +17,20 @@ test: setup-test
 
 benchmark: setup
 	.venv/bin/python benchmarks/bench_core.py
+
+# Chapter 6 of the thesis on the taiwanese set, written to docs/results/ (about 5 minutes).
+experiment: setup
+	.venv/bin/emrec experiment ../shared/datasets/taiwanese --out docs/results
+
+setup-web:
+	tools/setup.sh web
+
+# The web GUI of section 5.3 on http://127.0.0.1:8000/ (DATA="dir ..." adds data roots).
+serve: setup-web
+	.venv/bin/emrec serve $(if $(DATA),--data-root $(DATA))
+
+load-web: setup-test
+	.venv/bin/python benchmarks/load_web.py
 
 clean:
 	rm -rf out .pytest_cache

@@ -6,7 +6,8 @@ Accuracy: Table 6.2 partition 4 (55% of the persons train, 45% test, balanced by
 person-independent) on ../shared/datasets/taiwanese, over --seeds random splits; by distances and
 by angles, with the ROI1 / ROI2 AU accuracy and the majority-class baseline.
 Speed: one thread, median per stage over --repeats runs on a 1024x681 image (RaFD's size) made
-from a Face Research Lab London image, against the same pipeline with the thesis's face
+from a Face Research Lab London image, for both feature-point backends, against the contour
+pipeline with the thesis's face
 detection (OpenCV's default detectMultiScale on the full image) as the baseline of the same run. The thesis: 62.09%, 0.56 s per image.
 """
 
@@ -54,13 +55,13 @@ def time_stages(rec: Recognizer, path: Path, repeats: int) -> dict[str, float]:
     return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
 
 
-def accuracy(seeds: int) -> dict | None:
+def accuracy(seeds: int, points: str = "contour", align: bool = False) -> dict | None:
     root = SHARED / "taiwanese"
     if not root.exists():
         print(f"accuracy: skipped, {root} not found (research-only data, not shipped)")
         return None
     ds = load_dataset(root)
-    rec = Recognizer(model=None)
+    rec = Recognizer(model=None, points=points, align=align)
     t = time.perf_counter()
     features = dict((s.path, p) for s, p in rec.extract_all(ds.samples))
     extract_s = time.perf_counter() - t
@@ -102,18 +103,28 @@ def main() -> int:
     print("\n== speed: one thread, 1024x681 image, median of", args.repeats, "runs (ms) ==")
     with tempfile.TemporaryDirectory() as tmp:
         img = rafd_sized_image(Path(tmp))
-        fast = time_stages(Recognizer(), img, args.repeats)
-        full = time_stages(Recognizer(detector=DetectorOptions.thesis()), img, args.repeats)
-    print(f"{'stage':20s} {'emrec':>9s} {'thesis detection':>19s}")
-    for k in fast:
-        print(f"{k:20s} {fast[k]:9.2f} {full[k]:17.2f}")
-    print(f"per image: {fast['total']:.1f} ms (target <= 20 ms); with the thesis's detectMultiScale arguments {full['total']:.1f} ms "
-          f"(ratio {full['total'] / fast['total']:.2f}x); thesis 560 ms (ratio {560 / fast['total']:.1f}x)")
-    out["speed_ms"] = {"emrec": fast, "thesis_detection": full}
+        runs = {
+            "contour": time_stages(Recognizer(points="contour"), img, args.repeats),
+            "landmarks": time_stages(Recognizer(points="landmarks"), img, args.repeats),
+            "contour, thesis detection": time_stages(Recognizer(points="contour", detector=DetectorOptions.thesis()), img, args.repeats),
+        }
+    print(f"{'stage':20s}" + "".join(f"{k:>27s}" for k in runs))
+    for stage in runs["contour"]:
+        print(f"{stage:20s}" + "".join(f"{r.get(stage, 0.0):27.2f}" for r in runs.values()))
+    base = runs["contour, thesis detection"]["total"]
+    for k in ("contour", "landmarks"):
+        print(f"{k}: {runs[k]['total']:.1f} ms per image (target <= 20 ms); the thesis's detectMultiScale arguments "
+              f"{base:.1f} ms (ratio {base / runs[k]['total']:.2f}x); the thesis's 560 ms (ratio {560 / runs[k]['total']:.1f}x)")
+    out["speed_ms"] = runs
 
-    print(f"\n== accuracy: taiwanese, person-independent 55/45 (Table 6.2 partition 4), {args.seeds} seeds ==")
-    acc = accuracy(args.seeds) if args.seeds > 0 else None
-    if acc:
+    for points, align in (("contour", False), ("landmarks", True)):
+        if args.seeds <= 0:
+            break
+        print(f"\n== accuracy, {points} points{' (aligned)' if align else ''}: taiwanese, person-independent 55/45 "
+              f"(Table 6.2 partition 4), {args.seeds} seeds ==")
+        acc = accuracy(args.seeds, points, align)
+        if not acc:
+            break
         m, s = acc["mean"], acc["std"]
         print(f"emotion by distances {m['distances']:.2%} +- {s['distances']:.2%} (target >= 40%; thesis 62.09% on RaFD)")
         print(f"emotion by angles    {m['angles']:.2%} +- {s['angles']:.2%}")
@@ -123,7 +134,7 @@ def main() -> int:
               f"{acc['failed_feature_extraction']} of {acc['images']} images (scored as errors)")
         print(f"feature extraction {acc['feature_extraction_s_per_image'] * 1000:.1f} ms per image (256x256); "
               f"SVM training (5 SVMs, grid search, 10 person-grouped folds) {acc['svm_training_s']:.1f} s")
-        out["accuracy"] = acc
+        out[f"accuracy_{points}"] = acc
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=1))
     return 0

@@ -4,8 +4,8 @@ detection, the closest face (Algorithm 2), chin extension and the 270x300 normal
 from __future__ import annotations
 
 import os
+import threading
 from dataclasses import dataclass
-from functools import lru_cache
 
 import cv2
 import numpy as np
@@ -65,33 +65,74 @@ class DetectorOptions:
 class Face:
     """The normalised face and where it came from.
 
-    box : the detected face (Algorithm 2's choice), input pixels.
+    box : the detected face (Algorithm 2's choice), pixels of the detection frame.
     extended_box : box extended down to the chin; what was resized to 270x300.
     faces : every face the detector found, largest first.
     grey : the equalised grey face, FACE_HEIGHT x FACE_WIDTH, uint8.
+    frame : the grey (not equalised) image the boxes are in: the input, or the input rotated so
+        that the eyes are level (rotation alignment, future work of section 7.3).
+    rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
+    frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     """
 
     box: Box
     extended_box: Box
     faces: tuple[Box, ...]
     grey: np.ndarray
+    frame: np.ndarray | None = None
+    rotation: float = 0.0
+    frame_to_input: np.ndarray | None = None
+
+    def to_frame(self, points: np.ndarray) -> np.ndarray:
+        """Map (N, 2) points of the 270x300 face to frame pixels."""
+        eb = self.extended_box
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return np.column_stack([eb.x + pts[:, 0] * eb.w / FACE_WIDTH, eb.y + pts[:, 1] * eb.h / FACE_HEIGHT])
+
+    def to_face(self, points: np.ndarray) -> np.ndarray:
+        """Map (N, 2) frame pixels to the 270x300 face's pixels (the inverse of to_frame)."""
+        eb = self.extended_box
+        pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+        return np.column_stack([(pts[:, 0] - eb.x) * FACE_WIDTH / eb.w, (pts[:, 1] - eb.y) * FACE_HEIGHT / eb.h])
 
     def to_input(self, points: np.ndarray) -> np.ndarray:
         """Map (N, 2) points of the 270x300 face back to input-image pixels."""
-        eb = self.extended_box
+        pts = self.to_frame(points)
+        if self.frame_to_input is None:
+            return pts
+        return pts @ self.frame_to_input[:, :2].T + self.frame_to_input[:, 2]
+
+    def input_to_frame(self, points: np.ndarray) -> np.ndarray:
+        """Map (N, 2) input-image pixels to frame pixels (the inverse of the frame's rotation)."""
         pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
-        return np.column_stack(
-            [eb.x + pts[:, 0] * eb.w / FACE_WIDTH, eb.y + pts[:, 1] * eb.h / FACE_HEIGHT]
-        )
+        if self.frame_to_input is None:
+            return pts
+        m = cv2.invertAffineTransform(self.frame_to_input)
+        return pts @ m[:, :2].T + m[:, 2]
+
+    def box_corners(self, box: Box | None = None) -> np.ndarray:
+        """The four corners of a box of the frame (default: the extended box) in input pixels."""
+        b = box or self.extended_box
+        corners = np.array([[b.x, b.y], [b.x + b.w, b.y], [b.x + b.w, b.y + b.h], [b.x, b.y + b.h]], dtype=np.float64)
+        if self.frame_to_input is None:
+            return corners
+        return corners @ self.frame_to_input[:, :2].T + self.frame_to_input[:, 2]
 
 
-@lru_cache(maxsize=None)
+_local = threading.local()
+
+
 def _cascade(name: str = CASCADE_FILE) -> cv2.CascadeClassifier:
-    path = os.path.join(cv2.data.haarcascades, name)
-    cascade = cv2.CascadeClassifier(path)
-    if cascade.empty():
-        raise RuntimeError(f"OpenCV's Haar cascade {path} could not be loaded; is opencv-contrib-python-headless installed?")
-    return cascade
+    """The cascade, one per thread: a CascadeClassifier shared by threads that detect at the same
+    time returns wrong faces (seen with 6 threads: 403 of ~46 x 6 boxes differed)."""
+    cascades = _local.__dict__.setdefault("cascades", {})
+    if name not in cascades:
+        path = os.path.join(cv2.data.haarcascades, name)
+        cascade = cv2.CascadeClassifier(path)
+        if cascade.empty():
+            raise RuntimeError(f"OpenCV's Haar cascade {path} could not be loaded; is opencv-contrib-python-headless installed?")
+        cascades[name] = cascade
+    return cascades[name]
 
 
 def equalised_grey(image_bgr: np.ndarray) -> np.ndarray:
@@ -171,10 +212,34 @@ def normalise(grey: np.ndarray, box: Box) -> np.ndarray:
     return cv2.resize(crop, (FACE_WIDTH, FACE_HEIGHT), interpolation=interpolation)
 
 
-def acquire_face(image_bgr: np.ndarray, options: DetectorOptions = DetectorOptions()) -> Face:
-    """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions."""
-    grey = equalised_grey(image_bgr)
-    faces = detect_faces(grey, options)
-    box = closest_face(faces)
+def acquire_face(
+    image_bgr: np.ndarray,
+    options: DetectorOptions = DetectorOptions(),
+    rotation: float = 0.0,
+    centre: tuple[float, float] | None = None,
+    box: Box | None = None,
+) -> Face:
+    """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions.
+
+    rotation : rotate the image by this many degrees (counter-clockwise on screen) about `centre`
+        (default: the image centre) before detection, to level a tilted face's eyes (section 7.3).
+    box : the face's box in the (rotated) frame, known already: no detection is run. Rotating
+        about the face's centre leaves that centre, and so the box, where it was.
+    """
+    raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
+    frame_to_input = None
+    if rotation:
+        h, w = raw.shape
+        c = centre or (w / 2.0, h / 2.0)
+        to_frame = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), float(rotation), 1.0)
+        raw = cv2.warpAffine(raw, to_frame, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        frame_to_input = cv2.invertAffineTransform(to_frame)
+    grey = cv2.equalizeHist(raw)
+    if box is None:
+        faces = detect_faces(grey, options)
+        box = closest_face(faces)
+    else:
+        faces = [box]
     extended = extend_to_chin(box)
-    return Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended))
+    return Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended),
+                frame=raw, rotation=float(rotation), frame_to_input=frame_to_input)

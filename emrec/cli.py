@@ -13,7 +13,7 @@ from . import __version__, facs
 from .datasets import load_dataset
 from .errors import EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
-from .recognizer import Recognizer, sample_image_path
+from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
 
 log = logging.getLogger("emrec")
 
@@ -27,7 +27,7 @@ def _progress(enabled: bool, desc: str):
 
 
 def _recognizer(args) -> Recognizer:
-    return Recognizer(args.model or "default")
+    return Recognizer(args.model or "default", points=args.points)
 
 
 def cmd_recognize(args) -> int:
@@ -86,7 +86,7 @@ def cmd_train(args) -> int:
     ds = load_dataset(args.data)
     print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
     _print_unlabelled(ds)
-    rec = Recognizer(model=None)
+    rec = Recognizer(model=None, points=args.points or "contour", align=args.align)
     report = rec.train(
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
@@ -138,6 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--model", help="model file (default: the model shipped with emrec)")
     r.add_argument("--json", action="store_true", help="one JSON result per line")
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
+    r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")
@@ -148,6 +149,9 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--fixed", action="store_true", help="no grid search: the C and gamma of the thesis's Table 6.5")
     t.add_argument("--no-extra-combinations", action="store_true", help="train the emotion SVM on Table 5.3's seven rows only")
     t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--points", choices=POINT_BACKENDS, default="contour",
+                   help="feature points: the thesis's contours (default) or dlib's 68 landmarks")
+    t.add_argument("--align", action="store_true", help="level the eyes by rotating tilted faces (future work, 7.3)")
     t.add_argument("--jobs", type=int, default=None, help="parallel grid-search jobs (default 1)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
@@ -157,6 +161,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--model", help="model file (default: the shipped model)")
     e.add_argument("--json", action="store_true", help="machine-readable metrics")
     e.add_argument("--plots", metavar="DIR", help="write confusion-matrix and ROC images to DIR")
+    e.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)
 

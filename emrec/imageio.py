@@ -78,13 +78,23 @@ def read_image(path: str | os.PathLike) -> np.ndarray:
         raise StepError(STEP_READ, f"cannot read file ({exc.strerror})", source) from None
     if not data:
         raise StepError(STEP_READ, "file is empty", source)
+    return decode_image(data, source)
+
+
+def decode_image(data: bytes, source: str | None = None) -> np.ndarray:
+    """Decode an encoded image (file contents, an upload) as 8-bit BGR; StepError if it can't be."""
+    if not data:
+        raise StepError(STEP_READ, "no image data (empty)", source)
     truncated = _looks_truncated(data)
     if truncated:
         raise StepError(STEP_READ, truncated, source)
     # ANYDEPTH keeps 16-bit depth for to_bgr8 to convert on purpose; ANYCOLOR keeps grey images
     # grey and expands palettes; unlike IMREAD_UNCHANGED both apply the EXIF orientation, so a
     # phone portrait stored sideways is read upright.
-    decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    try:
+        decoded = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR)
+    except cv2.error as exc:  # e.g. an image above OpenCV's pixel limit (a decompression bomb)
+        raise StepError(STEP_READ, f"OpenCV refused to decode it ({str(exc).strip().splitlines()[-1]})", source) from None
     if decoded is None:
         raise StepError(STEP_READ, "not an image OpenCV can decode (unknown format or corrupt data)", source)
     return to_bgr8(decoded, source)

@@ -10,7 +10,7 @@ import json
 import logging
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Callable, Iterable, Iterator
@@ -18,14 +18,15 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import facs
-from .acquisition import DetectorOptions, Face, acquire_face
+from .acquisition import Box, DetectorOptions, Face, acquire_face
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
 from .contours import ContourResult, EdgeOptions, detect_contours
 from .datasets import Dataset, Sample, group_labels
-from .errors import STEP_CLASSIFICATION, DatasetError, EmrecError, ModelError, StepError
+from .errors import STEP_CLASSIFICATION, STEP_FACE_DETECTION, DatasetError, EmrecError, ModelError, StepError
 from .evaluation import FAILED, Evaluation, evaluate
 from .imageio import ImageInput, load
+from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
 from .parameters import PARAMETER_TYPES, ROIS, Parameters, extract_parameters
 from .points import POINT_IDS, FeaturePoints, contour_points
@@ -36,8 +37,18 @@ log = logging.getLogger("emrec")
 DEFAULT_MODEL = "default_model.json"
 
 
-def default_model_path() -> Path:
-    return Path(str(resources.files("emrec") / "data" / DEFAULT_MODEL))
+#: The feature-point backends: the thesis's contours (section 5.2.2) and dlib's landmarks.
+POINT_BACKENDS = ("contour", "landmarks")
+#: Tilts below this are left alone by the rotation alignment (a second pass costs a detection).
+ALIGN_MIN_DEGREES = 3.0
+#: Rotations tried, with alignment on, where no face is found upright.
+SEARCH_ROTATIONS = (-20.0, 20.0, -40.0, 40.0)
+
+
+def default_model_path(points: str | None = None) -> Path:
+    """The shipped model: the best measured one, or the one of a given points backend."""
+    name = DEFAULT_MODEL if points is None else f"model_{points}.json"
+    return Path(str(resources.files("emrec") / "data" / name))
 
 
 def sample_image_path() -> Path:
@@ -154,20 +165,29 @@ class Recognizer:
         self,
         model: str | os.PathLike | EmrecModel | None = "default",
         *,
+        points: str | None = None,
+        align: bool | None = None,
         detector: DetectorOptions = DetectorOptions(),
         edges: EdgeOptions = EdgeOptions(),
         adaptive_lines: bool = True,
     ):
+        if points is not None and points not in POINT_BACKENDS:
+            raise ValueError(f"points must be one of {', '.join(POINT_BACKENDS)}, not {points!r}")
         self._emotion_cache: dict[tuple[int, int], tuple[str, dict]] = {}
         if isinstance(model, EmrecModel) or model is None:
             self.model = model
         elif isinstance(model, str) and model == "default":
-            path = default_model_path()
+            path = default_model_path(points)
             if not path.exists():
                 raise ModelError(f"the default model {path} is missing from this installation; train one with 'emrec train'")
             self.model = EmrecModel.load(path)
         else:
             self.model = EmrecModel.load(model)
+        trained = self.model.metadata if self.model is not None else {}
+        if points is not None and trained.get("points", points) != points:
+            raise ModelError(f"the model was trained on {trained['points']} points; it can't classify {points} points")
+        self.points = points or trained.get("points", "contour")
+        self.align = bool(trained.get("align", False)) if align is None else align
         self.detector = detector
         self.edges = edges
         self.adaptive_lines = adaptive_lines
@@ -182,15 +202,7 @@ class Recognizer:
             t = time.perf_counter()
             img, source = load(image)
             timings["read"] = _ms(t)
-            t = time.perf_counter()
-            face = acquire_face(img, self.detector)
-            timings["face_acquisition"] = _ms(t)
-            t = time.perf_counter()
-            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
-            timings["contours"] = _ms(t)
-            t = time.perf_counter()
-            points = contour_points(contours)
-            timings["feature_points"] = _ms(t)
+            face, contours, points = self._locate_or_search(img, timings)
             t = time.perf_counter()
             parameters = extract_parameters(points, contours.wrinkles)
             timings["parameters"] = _ms(t)
@@ -199,6 +211,84 @@ class Recognizer:
         except StepError as exc:
             raise exc.with_source(source) if source and not exc.source else exc
         return Analysis(img, face, contours, points, parameters, timings)
+
+    def _locate_or_search(self, img: np.ndarray, timings: dict):
+        """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
+        (the Haar cascade finds faces tilted up to about 25 degrees, section 6.2.2)."""
+        try:
+            return self._locate(img, timings)
+        except StepError as exc:
+            if not self.align or exc.step != STEP_FACE_DETECTION:
+                raise
+            for rotation in SEARCH_ROTATIONS:
+                try:
+                    return self._locate(img, timings, rotation=rotation)
+                except StepError as again:
+                    if again.step != STEP_FACE_DETECTION:
+                        raise
+            raise
+
+    def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0):
+        """Face acquisition, contours and the feature points of the selected backend, with the
+        rotation alignment (section 7.3) when it is on.
+
+        Alignment: the eye line of the first points gives the tilt; the input is rotated about the
+        face's centre by it (the box stays where it was, so no second detection) and the face
+        normalised again. Landmarks are rotated with the face instead of being searched again;
+        the contour step runs on the aligned face. A second contour pass that fails (its first
+        eye line was wrong) keeps the first pass.
+        """
+        t = time.perf_counter()
+        face = acquire_face(img, self.detector, rotation=rotation)
+        timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
+        if self.points == "landmarks":
+            t = time.perf_counter()
+            marks = face.to_input(face.to_face(detect_landmarks(face.frame, face.box)))
+            timings["feature_points"] = _ms(t)
+            if self.align:
+                t = time.perf_counter()
+                face = self._aligned(img, face, marks[36:42].mean(axis=0), marks[42:48].mean(axis=0)) or face
+                timings["face_acquisition"] += _ms(t)
+            t = time.perf_counter()
+            points = landmark_points_from(face, face.to_face(face.input_to_frame(marks)))
+            timings["feature_points"] += _ms(t)
+            t = time.perf_counter()
+            # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
+            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+            timings["contours"] = _ms(t)
+            return face, contours, points
+        t = time.perf_counter()
+        contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+        timings["contours"] = _ms(t)
+        t = time.perf_counter()
+        points = contour_points(contours)
+        timings["feature_points"] = _ms(t)
+        if self.align:
+            eyes = face.to_input(np.vstack([(points["3.12"] + points["3.8"]) / 2, (points["3.11"] + points["3.7"]) / 2]))
+            aligned = self._aligned(img, face, *eyes)
+            if aligned is not None:
+                try:
+                    t = time.perf_counter()
+                    aligned_contours = detect_contours(aligned.grey, options=self.edges, adaptive=self.adaptive_lines)
+                    aligned_points = contour_points(aligned_contours)
+                    face, contours, points = aligned, aligned_contours, aligned_points
+                except StepError as exc:
+                    log.debug("alignment kept the unaligned face: %s", exc)
+                finally:
+                    timings["contours"] += _ms(t)
+        return face, contours, points
+
+    def _aligned(self, img: np.ndarray, face: Face, right_eye: np.ndarray, left_eye: np.ndarray) -> Face | None:
+        """The face normalised again with its eyes (input pixels) level, or None if it is level."""
+        d = np.asarray(left_eye, float) - np.asarray(right_eye, float)
+        angle = float(np.degrees(np.arctan2(d[1], d[0])))
+        if abs(angle) < ALIGN_MIN_DEGREES:
+            return None
+        centre = face.box_corners(face.box).mean(axis=0)
+        b = face.box
+        box = Box(int(round(centre[0] - b.w / 2)), int(round(centre[1] - b.h / 2)), b.w, b.h)
+        aligned = acquire_face(img, self.detector, rotation=angle, centre=(float(centre[0]), float(centre[1])), box=box)
+        return replace(aligned, faces=face.faces)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.
@@ -210,6 +300,11 @@ class Recognizer:
 
         source = a_source(image)
         try:
+            a = self.analyse(image)
+            return step_images(a.image, a.face, a.contours, a.points), None
+        except StepError:
+            pass  # run again step by step, to show the steps before the one that failed
+        try:
             img, _ = load(image)
         except StepError as exc:
             return {}, exc
@@ -219,7 +314,7 @@ class Recognizer:
             return {"01_input": img}, exc.with_source(source) if source else exc
         contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
         try:
-            points = contour_points(contours)
+            points = landmark_points(face.frame, face)[0] if self.points == "landmarks" else contour_points(contours)
         except StepError as exc:
             return step_images(img, face, contours, None), exc.with_source(source) if source else exc
         return step_images(img, face, contours, points), None
@@ -394,8 +489,8 @@ class Recognizer:
         svms["emotion"] = self._fit("emotion", X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
-            "emrec_format": "contour points, thesis parameters",
-            "points": "contour",
+            "points": self.points,
+            "align": self.align,
             "scaled": scaled,
             "symmetric": symmetric,
             "extra_combinations": extra_combinations,

@@ -26,7 +26,6 @@ pa = pytest.importorskip("pyarrow")
 distributed = pytest.importorskip("distributed")
 import cv2  # noqa: E402
 import dask  # noqa: E402
-import pyarrow.parquet as pq  # noqa: E402
 from distributed import Client, LocalCluster  # noqa: E402
 
 from emrec import Recognizer, StepError  # noqa: E402
@@ -356,45 +355,65 @@ def _group_alive(pgid: int) -> list[int]:
     return alive
 
 
+def _start_until_parts(folder: Path, res: Path, n_parts: int) -> subprocess.Popen:
+    """`emrec batch` (1 worker, 2 images per task) in a process group of its own, once `res`
+    holds n_parts part files."""
+    proc = _emrec(folder, "--out", res, "--workers", "1", "--chunk-size", "2", "-q", start_new_session=True)
+    deadline = time.monotonic() + TIMEOUT
+    while len(list(res.glob("part-*.parquet"))) < n_parts:
+        if proc.poll() is not None or time.monotonic() > deadline:
+            os.killpg(proc.pid, signal.SIGKILL)
+            pytest.fail(f"batch ended or stalled before it was stopped: {proc.communicate()}")
+        time.sleep(0.02)
+    return proc
+
+
+def _assert_group_gone(pgid: int) -> None:
+    deadline = time.monotonic() + 30
+    while _group_alive(pgid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _group_alive(pgid), "processes of the stopped batch are still running"
+
+
 def test_killed_run_resumes_without_loss_or_duplicates(tmp_path, recognizer, schema, fixture_images):
-    """SIGKILL the whole `emrec batch` process group (driver, scheduler, workers) mid-run; the
-    rerun does the rest: every input exactly once, no duplicated row, results as single-process."""
+    """SIGKILL the whole `emrec batch` process group (driver, scheduler, workers) mid-run, then
+    SIGTERM the next run's driver alone (it must stop its cluster itself); the third run does
+    the rest: every input exactly once, no duplicated row, results as single-process."""
     folder = tmp_path / "frames"
     folder.mkdir()
     target = {}
-    for i in range(120):
+    for i in range(80):
         link = folder / f"frame_{i:04d}.jpg"
         link.symlink_to(fixture_images[i % len(fixture_images)])
         target[str(link)] = str(fixture_images[i % len(fixture_images)])
     res = tmp_path / "res"
-    proc = _emrec(folder, "--out", res, "--workers", "1", "--chunk-size", "2", "-q", start_new_session=True)
-    try:
-        deadline = time.monotonic() + TIMEOUT
-        while len(list(res.glob("part-*.parquet"))) < 3:
-            assert proc.poll() is None, f"batch ended before it was killed: {proc.communicate()}"
-            assert time.monotonic() < deadline, "no part files appeared"
-            time.sleep(0.02)
-    finally:
-        os.killpg(proc.pid, signal.SIGKILL)
-        proc.communicate()
-    deadline = time.monotonic() + 30
-    while _group_alive(proc.pid) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert not _group_alive(proc.pid), "processes of the killed batch are still running"
 
-    done_before = read_store(res).num_rows
-    assert 0 < done_before < len(target), "the run was not interrupted"
-    assert not list(res.glob("data-*.parquet"))
+    proc = _start_until_parts(folder, res, 3)
+    os.killpg(proc.pid, signal.SIGKILL)
+    proc.communicate()
+    _assert_group_gone(proc.pid)
+    done_killed = read_store(res).num_rows
+    assert 0 < done_killed < len(target), "the run was not interrupted"
+
+    parts = len(list(res.glob("part-*.parquet")))
+    proc = _start_until_parts(folder, res, parts + 3)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=TIMEOUT)
+    assert proc.returncode == 130 and "run the same command again to resume" in err, err
+    _assert_group_gone(proc.pid)
+    done_stopped = read_store(res).num_rows
+    assert done_killed < done_stopped < len(target), "the second run was not interrupted"
+    assert not list(res.glob("data-*.parquet"))  # no merge in an interrupted run
 
     proc = _emrec(folder, "--out", res, "--out", tmp_path / "res.csv", "--workers", "2", "-q")
-    out, err = proc.communicate(timeout=TIMEOUT)
+    _, err = proc.communicate(timeout=TIMEOUT)
     assert proc.returncode == 0, err
-    assert f"{len(target) - done_before} recognised" in err and f"{done_before} already done" in err
+    assert f"{len(target) - done_stopped} recognised" in err and f"{done_stopped} already done" in err
     df = read_results(res)
-    assert sorted(df["file"]) == sorted(target) and df["file"].is_unique
-    assert not df.drop(columns=[c for c in df.columns if c.startswith("time_")]).duplicated(subset=["file", "face"]).any()
+    assert sorted(df["file"]) == sorted(target)
+    assert not df.duplicated(subset=["file", "face"]).any()
     assert_equal_to_single_process(df, recognizer, schema, sorted(target), target.get)
-    assert read_results(tmp_path / "res.csv")["file"].is_unique
+    assert sorted(read_results(tmp_path / "res.csv")["file"]) == sorted(target)
     assert not list(res.glob(".tmp-*"))
 
 

@@ -24,8 +24,9 @@ import pytest
 import yaml
 
 from test_ros_common import (
-    REQUEST_TIMEOUT, STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request, check_bad_then_good, check_burst,
-    check_image_answer, check_path_answer, image_request_for, make_test_data, path_request, run_client,
+    CLIENT_LOOP, REQUEST_TIMEOUT, STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request,
+    check_bad_then_good, check_burst, check_image_answer, check_path_answer, image_request_for, make_test_data,
+    path_request, run_client,
 )
 
 if shutil.which("roscore") is None or shutil.which("roslaunch") is None or shutil.which("rostopic") is None:
@@ -38,12 +39,14 @@ ROS1_PYTHON = "/usr/bin/python3"
 CAMERA = "/emrec_test/camera"
 
 CLIENT = r'''
-import json, sys, time
+import time; STARTED = time.monotonic()
+import json, sys
 import rospy
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 REQUEST_TIMEOUT, CAMERA = float(sys.argv[1]), sys.argv[2]
+REPUBLISH_S = 0  # TCPROS delivers every message
 requests = json.load(open(sys.argv[3]))
 rospy.init_node("emrec_test_client", anonymous=True, disable_signals=True)
 emotions, results, annotated = [], [], []
@@ -53,6 +56,7 @@ subs = [rospy.Subscriber("emrec", String, lambda m: emotions.append(m.data)),
         rospy.Subscriber("emrec/result", String, lambda m: results.append(json.loads(m.data)))]
 image_sub = rospy.Subscriber("emrec/image", Image, lambda m: annotated.append([m.header.stamp.secs, m.header.stamp.nsecs]),
                              buff_size=2**24)
+pixels = lambda path, cache={}: cache.setdefault(path, open(path, "rb").read())
 
 def wait_until(done, timeout):
     deadline = time.monotonic() + timeout
@@ -60,56 +64,22 @@ def wait_until(done, timeout):
         time.sleep(0.05)
     return done()
 
-def make_image(r):
+def publish_path(text):
+    path_pub.publish(String(data=text))
+
+def publish_image(r):
     msg = Image(height=r["height"], width=r["width"], encoding=r["encoding"], step=r["width"] * 3, data=pixels(r["raw"]))
     msg.header.stamp = rospy.Time(*r["stamp"])
     msg.header.frame_id = r["frame_id"]
-    return msg
+    image_pub.publish(msg)
 
-pixels = lambda path, cache={}: cache.setdefault(path, open(path, "rb").read())
 images = any(r["op"] in ("image", "burst") for r in requests)
-matched = lambda: (path_pub.get_num_connections() >= 1 and all(s.get_num_connections() >= 1 for s in subs)
-                   and (not images or (image_pub.get_num_connections() >= 1 and image_sub.get_num_connections() >= 1)))
-if not wait_until(matched, REQUEST_TIMEOUT):
+connected = lambda: (path_pub.get_num_connections() >= 1 and all(s.get_num_connections() >= 1 for s in subs)
+                     and (not images or (image_pub.get_num_connections() >= 1 and image_sub.get_num_connections() >= 1)))
+if not wait_until(connected, REQUEST_TIMEOUT):
     sys.exit("the emrec node's topics were not connected")
 time.sleep(0.5)
-
-replies = []
-for r in requests:
-    del emotions[:], results[:], annotated[:]
-    if r["op"] == "burst":  # images back to back, faster than the node recognises them
-        sent = []
-        for i in range(r["count"]):
-            r["stamp"] = [r["stamp"][0], i]
-            msg = make_image(r)
-            image_pub.publish(msg)
-            sent.append(list(r["stamp"]))
-        stamps = lambda: [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"]] for m in list(results)
-                          if m["input"] == "image"]
-        deadline, quiet, seen = time.monotonic() + REQUEST_TIMEOUT, time.monotonic(), 0
-        while time.monotonic() - quiet < 3.0 and time.monotonic() < deadline:  # until 3 s without a result
-            wait_until(lambda: len(stamps()) > seen, 0.2)
-            if len(stamps()) > seen:
-                quiet, seen = time.monotonic(), len(stamps())
-        replies.append({"sent": sent, "answered": stamps()})
-        continue
-    if r["op"] == "path":
-        mine = lambda m: m["input"] == "path" and m["source"] == r["data"].strip()
-        path_pub.publish(String(data=r["data"]))
-    else:
-        msg = make_image(r)
-        mine = lambda m: m["input"] == "image" and m["header"]["stamp"] == {"sec": r["stamp"][0], "nanosec": r["stamp"][1]}
-        image_pub.publish(msg)  # TCPROS: delivered, no need to publish again
-    found = lambda: next((m for m in list(results) if mine(m)), None)
-    wait_until(lambda: found() is not None, REQUEST_TIMEOUT)
-    result = found()
-    if result is not None and result["ok"] and r["op"] == "path":
-        wait_until(lambda: emotions, 10.0)
-    if r["op"] == "image":
-        wait_until(lambda: r["stamp"] in annotated, 10.0)
-    time.sleep(0.5)
-    replies.append({"result": result, "emotions": list(emotions), "annotated": list(annotated)})
-print("REPLIES " + json.dumps(replies), flush=True)
+''' + CLIENT_LOOP + '''
 rospy.signal_shutdown("done")
 '''
 
@@ -258,4 +228,4 @@ def test_rostopic_pub_and_echo_with_emrec_ros1(roscore, ros1_env, data, tmp_path
             result = json.loads(_echoed(echo_result))
             assert result["ok"] and result["emotion"] == data["expected"] and result["source"] == str(data["good"])
         assert node.alive()
-    assert node.proc.returncode is not None
+    assert node.proc.returncode == 0, node.output()  # SIGINT (Ctrl-C) ends the node cleanly

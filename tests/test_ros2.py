@@ -18,8 +18,8 @@ import pytest
 import yaml
 
 from test_ros_common import (
-    STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request, check_bad_then_good, check_burst, check_image_answer,
-    check_path_answer, image_request_for, make_test_data, path_request, run_client,
+    CLIENT_LOOP, STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request, check_bad_then_good,
+    check_burst, check_image_answer, check_path_answer, image_request_for, make_test_data, path_request, run_client,
 )
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("rclpy") is None,
@@ -30,7 +30,8 @@ CAMERA = "/emrec_test/camera"
 #: A client written for the thesis's node: publish a path on emrec_path, listen on emrec. It also
 #: listens on emrec/result and emrec/image and publishes images, for the checks beyond the thesis.
 CLIENT = r'''
-import array, json, sys, time
+import time; STARTED = time.monotonic()
+import array, json, sys
 import rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
@@ -38,6 +39,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 REQUEST_TIMEOUT, CAMERA = float(sys.argv[1]), sys.argv[2]
+REPUBLISH_S = 3.0  # the node takes camera images best effort
 requests = json.load(open(sys.argv[3]))
 rclpy.init()
 node = Node("emrec_test_client")
@@ -47,70 +49,32 @@ image_pub = node.create_publisher(Image, CAMERA, QoSProfile(depth=50))
 node.create_subscription(String, "emrec", lambda m: emotions.append(m.data), 10)
 node.create_subscription(String, "emrec/result", lambda m: results.append(json.loads(m.data)), 10)
 node.create_subscription(Image, "emrec/image", lambda m: annotated.append([m.header.stamp.sec, m.header.stamp.nanosec]), 1)
+pixels = lambda path, cache={}: cache.setdefault(path, open(path, "rb").read())
 
-def spin_until(done, timeout):
+def wait_until(done, timeout):
     deadline = time.monotonic() + timeout
     while not done() and time.monotonic() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     return done()
 
-def make_image(r):
+def publish_path(text):
+    path_pub.publish(String(data=text))
+
+def publish_image(r):
     msg = Image(height=r["height"], width=r["width"], encoding=r["encoding"], step=r["width"] * 3)
     msg.data = array.array("B", pixels(r["raw"]))
     msg.header.stamp.sec, msg.header.stamp.nanosec = r["stamp"]
     msg.header.frame_id = r["frame_id"]
-    return msg
+    image_pub.publish(msg)
 
-pixels = lambda path, cache={}: cache.setdefault(path, open(path, "rb").read())
 images = any(r["op"] in ("image", "burst") for r in requests)
-matched = lambda: (path_pub.get_subscription_count() >= 1 and node.count_publishers("/emrec") >= 1
-                   and node.count_publishers("/emrec/result") >= 1
-                   and (not images or image_pub.get_subscription_count() >= 1))
-if not spin_until(matched, REQUEST_TIMEOUT):
+connected = lambda: (path_pub.get_subscription_count() >= 1 and node.count_publishers("/emrec") >= 1
+                     and node.count_publishers("/emrec/result") >= 1
+                     and (not images or image_pub.get_subscription_count() >= 1))
+if not wait_until(connected, REQUEST_TIMEOUT):
     sys.exit("the emrec node was not discovered")
-spin_until(lambda: False, 1.0)  # let the node's writers match our readers too
-
-replies = []
-for r in requests:
-    del emotions[:], results[:], annotated[:]
-    if r["op"] == "burst":  # images back to back, faster than the node recognises them
-        sent = []
-        for i in range(r["count"]):
-            r["stamp"] = [r["stamp"][0], i]
-            msg = make_image(r)
-            image_pub.publish(msg)
-            sent.append(list(r["stamp"]))
-        stamps = lambda: [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"]] for m in list(results)
-                          if m["input"] == "image"]
-        deadline, quiet, seen = time.monotonic() + REQUEST_TIMEOUT, time.monotonic(), 0
-        while time.monotonic() - quiet < 3.0 and time.monotonic() < deadline:  # until 3 s without a result
-            spin_until(lambda: len(stamps()) > seen, 0.2)
-            if len(stamps()) > seen:
-                quiet, seen = time.monotonic(), len(stamps())
-        replies.append({"sent": sent, "answered": stamps()})
-        continue
-    if r["op"] == "path":
-        mine = lambda m: m["input"] == "path" and m["source"] == r["data"].strip()
-        path_pub.publish(String(data=r["data"]))
-        publish_again = None
-    else:
-        msg = make_image(r)
-        mine = lambda m: m["input"] == "image" and m["header"]["stamp"] == {"sec": r["stamp"][0], "nanosec": r["stamp"][1]}
-        publish_again = lambda: image_pub.publish(msg)  # the node takes camera images best effort
-    found = lambda: next((m for m in results if mine(m)), None)
-    deadline = time.monotonic() + REQUEST_TIMEOUT
-    while found() is None and time.monotonic() < deadline:
-        if publish_again:
-            publish_again()
-        spin_until(lambda: found() is not None, 2.0)
-    result = found()
-    if result is not None and result["ok"] and r["op"] == "path":
-        spin_until(lambda: emotions, 10.0)  # emrec and emrec/result are separate topics
-    if r["op"] == "image":
-        spin_until(lambda: r["stamp"] in annotated, 10.0)
-    spin_until(lambda: False, 0.5)  # anything else that comes on emrec for this request
-    replies.append({"result": result, "emotions": list(emotions), "annotated": list(annotated)})
-print("REPLIES " + json.dumps(replies), flush=True)
+wait_until(lambda: False, 1.0)  # let the node's writers match our readers too
+''' + CLIENT_LOOP + '''
 node.destroy_node()
 rclpy.shutdown()
 '''
@@ -197,6 +161,7 @@ def test_ros_args_set_parameters_and_errors_end_the_command_cleanly(ros2_env, da
         refused, good = client([path_request(data["good"]), path_request(data["outside"])], ros2_env, tmp_path)
         assert refused["result"]["error"]["reason"].startswith("outside the node's data_roots") and refused["emotions"] == []
         check_path_answer(good, data, data["outside"])
+    assert node.proc.returncode == 0, node.output()  # SIGINT (Ctrl-C) ends the node cleanly
     bad = ManagedProcess([sys.executable, "-m", "emrec.cli", "ros2", "--ros-args", "-p", "points:=nonsense"],
                          ros2_env, tmp_path / "bad.log")
     with bad:

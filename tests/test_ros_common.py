@@ -51,7 +51,7 @@ ROS_FILES = REPO / "emrec" / "ros"
 def test_parameter_defaults_and_conversions():
     c = NodeConfig.from_values({})
     assert (c.model, c.points, c.data_roots, c.image_topic, c.publish_image, c.rate_log_interval) == \
-        ("default", "contour", (), "", False, 10.0)
+        ("default", "", (), "", False, 10.0)
     assert not c.roots
     # None is "not set" (ROS 2's unset string array); ROS 1 gives one folder as a string, bools as text
     c = NodeConfig.from_values({"data_roots": None, "publish_image": "true", "rate_log_interval": 2})
@@ -75,13 +75,10 @@ def test_bad_parameters_are_refused_with_the_parameter_named(values, words):
 
 
 def test_points_backend_is_checked_against_the_recognizer():
-    import inspect
-
-    rec = common.make_recognizer(NodeConfig.from_values({"points": "contour"}))
-    assert isinstance(rec, Recognizer)
-    if "points" not in inspect.signature(Recognizer.__init__).parameters:
-        with pytest.raises(ParameterError, match="only backend is 'contour'"):
-            common.make_recognizer(NodeConfig.from_values({"points": "landmarks"}))
+    # not set: the backend the model was trained with; a backend no Recognizer offers: refused at start-up
+    assert isinstance(common.make_recognizer(NodeConfig.from_values({})), Recognizer)
+    with pytest.raises(ParameterError, match="points: .*nonsense"):
+        common.make_recognizer(NodeConfig.from_values({"points": "nonsense"}))
 
 
 def test_params_yaml_sets_the_parameters_of_the_table():
@@ -192,6 +189,7 @@ def test_image_rows_padding_data_types_and_16_bit(bgr):
     assert np.array_equal(common.image_to_bgr(frame("bgr8", bgr, pad=3)), bgr)
     assert np.array_equal(common.image_to_bgr(frame("bgr8", bgr, data_type=array.array)), bgr)
     assert np.array_equal(common.image_to_bgr(frame("bgr8", bgr, data_type=bytearray)), bgr)
+    assert np.array_equal(common.image_to_bgr(frame("bgr8", bgr, data_type=list)), bgr)
     grey16 = (bgr[:, :, 0].astype(np.uint16) * 257)
     little = frame("mono16", grey16.astype("<u2"))
     big = frame("mono16", grey16.astype(">u2"), bigendian=True)
@@ -569,6 +567,58 @@ def _exists(pid: int) -> bool:
     except PermissionError:
         return True
     return True
+
+
+#: The request loop both test clients run, as the text after each client's own part (test_ros2,
+#: test_ros1). That part defines: STARTED, REQUEST_TIMEOUT, REPUBLISH_S (seconds after which an
+#: unanswered image is published again; 0: never), requests, the lists emotions, results and
+#: annotated that its subscriptions fill, wait_until(done, timeout), publish_path(text) and
+#: publish_image(request); and it has waited until the node's topics are connected.
+CLIENT_LOOP = r"""
+print("connected after %.1f s" % (time.monotonic() - STARTED), flush=True)
+replies = []
+for r in requests:
+    del emotions[:], results[:], annotated[:]
+    t_request = time.monotonic()
+    if r["op"] == "burst":  # images back to back, faster than the node recognises them
+        sent = []
+        for i in range(r["count"]):
+            r["stamp"] = [r["stamp"][0], i]
+            publish_image(r)
+            sent.append(list(r["stamp"]))
+        stamps = lambda: [[m["header"]["stamp"]["sec"], m["header"]["stamp"]["nanosec"]] for m in list(results)
+                          if m["input"] == "image"]
+        deadline, quiet, seen = time.monotonic() + REQUEST_TIMEOUT, time.monotonic(), 0
+        while time.monotonic() - quiet < 3.0 and time.monotonic() < deadline:  # until 3 s without a result
+            wait_until(lambda: len(stamps()) > seen, 0.2)
+            if len(stamps()) > seen:
+                quiet, seen = time.monotonic(), len(stamps())
+        replies.append({"sent": sent, "answered": stamps(), "seconds": round(time.monotonic() - t_request, 2)})
+        continue
+    if r["op"] == "path":
+        mine = lambda m: m["input"] == "path" and m["source"] == r["data"].strip()
+        publish_path(r["data"])
+    else:
+        mine = lambda m: m["input"] == "image" and m["header"]["stamp"] == {"sec": r["stamp"][0], "nanosec": r["stamp"][1]}
+        publish_image(r)
+    found = lambda: next((m for m in list(results) if mine(m)), None)
+    deadline = last = time.monotonic()
+    deadline += REQUEST_TIMEOUT
+    while found() is None and time.monotonic() < deadline:
+        wait_until(lambda: found() is not None, 0.5)
+        if r["op"] == "image" and REPUBLISH_S and found() is None and time.monotonic() - last > REPUBLISH_S:
+            publish_image(r)
+            last = time.monotonic()
+    result = found()
+    if result is not None and result["ok"] and r["op"] == "path":
+        wait_until(lambda: emotions, 10.0)  # emrec and emrec/result are separate topics
+    if r["op"] == "image":
+        wait_until(lambda: r["stamp"] in annotated, 10.0)
+    wait_until(lambda: False, 0.5)  # anything else that comes on emrec for this request
+    replies.append({"result": result, "emotions": list(emotions), "annotated": list(annotated),
+                    "seconds": round(time.monotonic() - t_request, 2)})
+print("REPLIES " + json.dumps(replies), flush=True)
+"""
 
 
 def run_client(cmd: list[str], requests: list[dict], env: dict, tmp_path: Path, name: str) -> list[dict]:

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up emrec in ./.venv on a fresh Debian 12 (or any machine with Python >= 3.10).
-# Usage: tools/setup.sh [test]   ("test" also installs the test requirements)
+# Usage: tools/setup.sh [test|web|batch|ros2]   (an optional part; "test" installs them all, with
+# Debian's chromium and ROS 1 for the browser and ROS 1 tests)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PYTHON=${PYTHON:-python3}
@@ -23,6 +24,12 @@ fi
 
 [ -x .venv/bin/python ] || "$PYTHON" -m venv .venv
 .venv/bin/python -m pip install -q --upgrade pip
-extras=""; [ "${1:-}" = "test" ] && extras="[test,web,batch,ros2]"
+case "${1:-}" in
+  test) extras="[test,web,batch,ros2]" ;;
+  web) extras="[web]" ;;
+  batch) extras="[batch]" ;;
+  ros2) extras="[ros2]" ;;
+  *) extras="" ;;
+esac
 .venv/bin/python -m pip install -q -e ".${extras}"
 echo "setup: emrec installed in .venv ($(.venv/bin/emrec --version))"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import logging
+import signal
 import sys
 
 from ..errors import EmrecError
@@ -44,6 +45,10 @@ def register(subparsers) -> None:
     b.set_defaults(func=cmd_batch, parser=b)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def cmd_batch(args) -> int:
     if args.scheduler and args.workers:
         args.parser.error("--workers sets the size of the local cluster; with --scheduler the cluster's workers are used")
@@ -57,10 +62,20 @@ def cmd_batch(args) -> int:
         raise EmrecError(f"emrec batch needs {exc.name}: pip install 'emrec[batch]' (dask[distributed], pandas, pyarrow)") from None
     if args.verbose < 2:  # a local cluster's scheduler runs in this process: its INFO lines are noise
         logging.getLogger("distributed").setLevel(logging.WARNING)
-    summary = runner.run_batch(
-        runner.collect_inputs(args.inputs), args.out, args.scheduler, model=args.model or "default", points=args.points,
-        n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
-        retry_errors=args.retry_errors, progress=not args.quiet, dashboard=args.dashboard)
+    # SIGTERM (a scheduler's or container's stop) ends the run as Ctrl-C does: the local cluster
+    # shuts down and the results written so far stay for the next run.
+    previous = signal.signal(signal.SIGTERM, _interrupt)
+    try:
+        summary = runner.run_batch(
+            runner.collect_inputs(args.inputs), args.out, args.scheduler, model=args.model or "default",
+            points=args.points, n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
+            retry_errors=args.retry_errors, progress=not args.quiet, dashboard=args.dashboard)
+    except KeyboardInterrupt:
+        print("emrec batch: interrupted; the results so far are kept: run the same command again to resume",
+              file=sys.stderr)
+        raise
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     rate = (f" in {summary.seconds:.1f} s ({summary.images_per_s:.1f} images/s, after {summary.startup_seconds:.1f} s "
             "starting workers)") if summary.n_recognised else ""
     print(f"{summary.n_inputs} images: {summary.n_recognised} recognised{rate}, {summary.n_errors} of them failed, "

@@ -47,6 +47,12 @@ TASKS_PER_THREAD = 2
 #: Thread-count variables set to 1 in every worker (before numpy and OpenCV load).
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
+#: Dask settings of the local cluster's workers. Dask's nannies set MALLOC_TRIM_THRESHOLD_, which
+#: also switches off glibc's adaptive mmap threshold: every image-sized array is then mmap'ed and
+#: unmapped again, which cost the pipeline 10-20% CPU per image (measured on the taiwanese set).
+#: None leaves the variable unset (Dask's way to drop one of its pre-spawn variables).
+LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+
 PLUGIN_PREFIX = "emrec-recognizer"
 
 
@@ -242,6 +248,7 @@ def dask_client(client=None, *, n_workers: int | None = None, dashboard: bool = 
     """A dask.distributed Client: the one given, one connected to a scheduler address (or a
     scheduler JSON file), or a new LocalCluster on 127.0.0.1 with `n_workers` single-threaded
     worker processes (default: one per core), shut down on exit."""
+    import dask
     from distributed import Client, LocalCluster
 
     if client is not None and not isinstance(client, (str, os.PathLike)):
@@ -262,9 +269,11 @@ def dask_client(client=None, *, n_workers: int | None = None, dashboard: bool = 
         raise BatchError(f"--workers must be at least 1, got {n}")
     # The scheduler's HTTP server (health, metrics; the dashboard when asked) listens on a free
     # loopback port, never on 8787 of all interfaces.
-    with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": dashboard},
-                      env=dict(SINGLE_THREAD_ENV), silence_logs=logging.ERROR) as cluster, Client(cluster) as c:
+    with dask.config.set(LOCAL_WORKER_CONFIG), \
+            LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                         dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": dashboard},
+                         env=dict(SINGLE_THREAD_ENV), silence_logs=logging.ERROR) as cluster, \
+            Client(cluster) as c:
         yield c
 
 

@@ -13,7 +13,7 @@ A file is done when it has rows (successful or error rows), so a second run skip
 
 Merging ("compaction") writes ``data-<run>.parquet`` listing the parts it replaces in its
 Parquet metadata, then deletes them; a run killed in between leaves both, and the next run
-finishes the deletion before anything else. Readers (`ResultStore.read`, `read_results`) skip
+finishes the deletion before anything else. Readers (`read_store`, `read_results`) skip
 replaced parts, so no row is ever read twice. Any Parquet reader can read the folder
 (``pandas.read_parquet("RESULTS")``): hidden and ``_`` files are ignored by Arrow's datasets.
 """
@@ -222,10 +222,6 @@ class ResultStore:
             for file, ok in zip(t.column("file").to_pylist(), t.column("success").to_pylist()):
                 done[file] = done.get(file, False) or bool(ok)
         return done
-
-    def read(self) -> pa.Table:
-        tables = list(self.tables())
-        return pa.concat_tables(tables) if tables else self.schema.empty_table()
 
     # --- writing -------------------------------------------------------------------------------
 

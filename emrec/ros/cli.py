@@ -9,11 +9,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shlex
 import sys
 from pathlib import Path
 
 from ..errors import EmrecError
+from .common import PARAMETER_NAMES
 
 #: The folder of start.launch, params.yaml, package.xml and emrec_ros1_node.
 ROS_FILES = Path(__file__).resolve().parent
@@ -24,7 +26,7 @@ def register(subparsers) -> None:
         "ros2", help="run the emrec ROS 2 node (emrec_path -> emrec, camera -> emrec/result)",
         description="The emrec node on ROS 2: subscribes emrec_path (std_msgs/String) and image_topic "
                     "(sensor_msgs/Image), publishes emrec (the emotion), emrec/result (JSON) and emrec/image. "
-                    "Parameters: model, points, data_roots, image_topic, publish_image, rate_log_interval.")
+                    f"Parameters: {', '.join(PARAMETER_NAMES)}.")
     r2.add_argument("--params-file", metavar="FILE", help="a ROS 2 parameter file (see --print-params)")
     r2.add_argument("--print-params", action="store_true", help="print the shipped parameter file and exit")
     r2.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=None, metavar="ARG",
@@ -75,6 +77,10 @@ def print_env() -> str:
 
 def cmd_ros1(args) -> int:
     if args.print_env:
+        node = ROS_FILES / "emrec_ros1_node"
+        if not os.access(node, os.X_OK):  # roslaunch starts only executable node files
+            print(f"emrec: warning: {node} is not executable; roslaunch will not find the node: chmod +x {node}",
+                  file=sys.stderr)
         sys.stdout.write(print_env())
         return 0
     from . import ros1_node

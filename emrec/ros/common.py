@@ -73,8 +73,9 @@ class Param:
 PARAMETERS: tuple[Param, ...] = (
     Param("model", "default", "string",
           'model file written by `emrec train`, or "default" for the model shipped with emrec'),
-    Param("points", "contour", "string",
-          'feature-point backend: "contour" (the thesis\'s contour points, Algorithm 4)'),
+    Param("points", "", "string",
+          'feature-point backend: "contour" (the thesis\'s contour points, Algorithm 4), or another one '
+          'this emrec offers; "": the one the model was trained with'),
     Param("data_roots", [], "string_array",
           "the only folders paths on emrec_path may name (symbolic links resolved; relative paths are "
           "taken inside them); empty: any file the node can read"),
@@ -140,7 +141,7 @@ class DataRoots:
 @dataclass(frozen=True)
 class NodeConfig:
     model: str = "default"
-    points: str = "contour"
+    points: str = ""
     data_roots: tuple[str, ...] = ()
     image_topic: str = ""
     publish_image: bool = False
@@ -158,7 +159,7 @@ class NodeConfig:
         roots = _string_list("data_roots", v["data_roots"])
         return cls(
             model=_string("model", v["model"], empty_ok=False),
-            points=_string("points", v["points"], empty_ok=False),
+            points=_string("points", v["points"]),
             data_roots=tuple(roots),
             image_topic=_string("image_topic", v["image_topic"]),
             publish_image=_bool("publish_image", v["publish_image"]),
@@ -204,18 +205,19 @@ def _seconds(name: str, value: object) -> float:
 def make_recognizer(config: NodeConfig):
     """The Recognizer of the node's `model` and `points` parameters.
 
-    `points` is passed on only where Recognizer takes it; an emrec without point backends
-    knows the contour points alone and refuses any other value.
+    `points` is passed on only when set and only where Recognizer takes it; an emrec without point
+    backends knows the contour points alone and refuses any other value.
     """
     from ..recognizer import Recognizer
 
+    points = config.points or None
     if "points" in inspect.signature(Recognizer.__init__).parameters:
         try:
-            return Recognizer(config.model, points=config.points)
+            return Recognizer(config.model, points=points) if points else Recognizer(config.model)
         except (ValueError, TypeError) as exc:
             raise ParameterError(f"points: {exc}") from None
-    if config.points != "contour":
-        raise ParameterError(f"points: {config.points!r} is not available in this emrec; the only backend is 'contour'")
+    if points not in (None, "contour"):
+        raise ParameterError(f"points: {points!r} is not available in this emrec; the only backend is 'contour'")
     return Recognizer(config.model)
 
 
@@ -229,7 +231,8 @@ def describe(config: NodeConfig, recognizer=None) -> str:
     roots = ", ".join(config.roots.given) if config.roots else "any path (data_roots not set)"
     inputs = PATH_TOPIC + (f", camera {config.image_topic}" if config.image_topic else "")
     outputs = ", ".join([EMOTION_TOPIC, RESULT_TOPIC] + ([ANNOTATED_TOPIC] if config.publish_image else []))
-    return (f"emrec node ready: model {config.model}{trained}, points {config.points}, "
+    points = getattr(recognizer, "points", None) or config.points or "contour"
+    return (f"emrec node ready: model {config.model}{trained}, points {points}, "
             f"reads {roots}; subscribed to {inputs}; publishing {outputs}")
 
 
@@ -274,7 +277,7 @@ def image_to_bgr(frame: ImageFrame, source: str | None = None) -> np.ndarray:
     row = w * channels * depth
     if step < row:
         raise StepError(STEP_READ, f"step {step} is less than width x bytes per pixel ({row})", source)
-    buf = np.frombuffer(frame.data, np.uint8) if not isinstance(frame.data, np.ndarray) else frame.data.view(np.uint8).ravel()
+    buf = _bytes_view(frame.data)
     if buf.size < step * h:
         raise StepError(STEP_READ, f"image data has {buf.size} bytes; height x step needs {step * h}", source)
     rows = buf[: step * h].reshape(h, step)[:, :row]
@@ -286,6 +289,16 @@ def image_to_bgr(frame: ImageFrame, source: str | None = None) -> np.ndarray:
     if conversion is not None:
         img = cv2.cvtColor(np.ascontiguousarray(img), conversion)
     return to_bgr8(np.ascontiguousarray(img), source)
+
+
+def _bytes_view(data) -> np.ndarray:
+    """The bytes of a message's data field (bytes on ROS 1, array.array('B') on ROS 2) as uint8, uncopied."""
+    if isinstance(data, np.ndarray):
+        return data.view(np.uint8).ravel()
+    try:
+        return np.frombuffer(data, np.uint8)
+    except TypeError:  # a list of ints
+        return np.asarray(data, np.uint8)
 
 
 def bgr_to_image_fields(image: np.ndarray) -> dict:
@@ -465,6 +478,9 @@ class Throttle:
     def allow(self, key: str) -> tuple[bool, int]:
         """(log it?, how many of this key were held back since the last one logged)."""
         now = self._clock()
+        if len(self._last) > 1000:  # reasons can name sizes: don't let the keys grow without bound
+            self._last.clear()
+            self._held.clear()
         last = self._last.get(key)
         if last is not None and now - last < self.period:
             self._held[key] = self._held.get(key, 0) + 1
@@ -530,11 +546,14 @@ class RecognitionWorker:
             request = self.mailbox.get(timeout=1.0)
             if request is CLOSED:
                 return
-            if request is not None:
-                self.process(request)
-            line = self.meter.report()
-            if line:
-                self.log.info(line)
+            try:
+                if request is not None:
+                    self.process(request)
+                line = self.meter.report()
+                if line:
+                    self.log.info(line)
+            except Exception:  # the log itself failed (shutting down): the thread must not die silently
+                traceback.print_exc()
 
     def process(self, request: PathRequest | ImageRequest) -> dict:
         """Recognise one request and publish what comes of it; returns the emrec/result message."""

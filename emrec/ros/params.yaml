@@ -5,8 +5,9 @@ emrec:
   ros__parameters:
     # model file written by `emrec train`, or "default" for the model shipped with emrec
     model: default
-    # feature-point backend: "contour" (the thesis's contour points, Algorithm 4)
-    points: contour
+    # feature-point backend: "contour" (the thesis's contour points, Algorithm 4), or another one
+    # this emrec offers; "": the one the model was trained with
+    points: ""
     # the only folders paths on emrec_path may name (symbolic links resolved; relative paths are
     # taken inside them); not set: any file the node can read. For example:
     # data_roots: ["/srv/faces", "/home/robot/images"]

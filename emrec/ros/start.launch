@@ -1,7 +1,8 @@
 <!-- The emrec node on ROS 1, as in the thesis (appendix E.2): roslaunch emrec start.launch
      (or roslaunch /path/to/emrec/ros/start.launch), once this folder is on ROS_PACKAGE_PATH and
-     EMREC_PYTHON is set: the shell lines the print-env option of `emrec ros1` prints (docs/ros.md). Each argument sets the node's
-     private parameter of the same name: roslaunch emrec start.launch image_topic:=/camera/image_raw
+     EMREC_PYTHON is set: the shell lines the print-env option of `emrec ros1` prints (docs/ros.md).
+     Each argument sets the node's private parameter of the same name:
+     roslaunch emrec start.launch image_topic:=/camera/image_raw data_roots:="[/srv/faces]"
 
      The node runs on the Python that has emrec installed (numpy 2, OpenCV 5), not on Debian's
      python3 that runs roslaunch: launch-prefix puts that Python, the "python" argument, in front
@@ -9,7 +10,7 @@
 <launch>
   <arg name="python" default="$(optenv EMREC_PYTHON python3)" doc="the Python that has emrec installed, e.g. /path/to/.venv/bin/python"/>
   <arg name="model" default="default" doc="model file written by `emrec train`, or default (the shipped model)"/>
-  <arg name="points" default="contour" doc="feature-point backend"/>
+  <arg name="points" default="" doc="feature-point backend, e.g. contour; empty: the one the model was trained with"/>
   <arg name="data_roots" default="[]" doc="YAML list of the only folders paths on emrec_path may name, e.g. [/srv/faces]; []: any path"/>
   <arg name="image_topic" default="" doc="sensor_msgs/Image topic to recognise; empty: off"/>
   <arg name="publish_image" default="false" doc="publish the annotated image on emrec/image"/>

@@ -1,0 +1,94 @@
+"""The landmark backend of the feature points: dlib's 68-point shape predictor (iBUG 300-W
+annotation, shipped offline in `face-recognition-models`), mapped to the thesis's 19 MPEG-4 points.
+
+Beside the contour backend (section 5.2.2) and never instead of it: the thesis's own finding is
+that its contour points are often wrong (6.2.3, 6.2.5). Everything after the points (parameters,
+SVMs, AUs, emotion) is shared by both backends.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import threading
+from pathlib import Path
+
+import numpy as np
+
+from .acquisition import Box, Face
+from .constants import FACE_HEIGHT, FACE_WIDTH
+from .errors import STEP_FEATURE_DETECTION, StepError
+from .points import POINT_IDS, FeaturePoints
+
+#: MPEG-4 point -> iBUG 68 indices whose mean it is (0-based; iBUG's "right" is the person's right,
+#: on the image's left, as MPEG-4's even numbers). Where MPEG-4 names a lid's middle and iBUG has
+#: two points on the lid, their mean is used.
+MPEG4_FROM_IBUG: dict[str, tuple[int, ...]] = {
+    "4.6": (17,), "4.4": (19,), "4.2": (21,),  # person's right brow: outer, middle, inner
+    "4.1": (22,), "4.3": (24,), "4.5": (26,),  # person's left brow: inner, middle, outer
+    "3.12": (36,), "3.2": (37, 38), "3.8": (39,), "3.4": (40, 41),  # right eye: outer, top, inner, bottom
+    "3.11": (42,), "3.1": (43, 44), "3.7": (45,), "3.3": (46, 47),  # left eye: inner, top, outer, bottom
+    "9.15": (33,),  # nose bottom, middle
+    "8.4": (48,), "8.1": (51,), "8.3": (54,), "8.2": (57,),  # mouth: right corner, upper lip top, left corner, lower lip bottom
+}
+
+_local = threading.local()
+
+#: The 68-point model file inside the face-recognition-models package.
+PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
+
+
+def predictor_path() -> Path:
+    """Where face-recognition-models keeps the 68-point model.
+
+    Found without importing the package: its __init__ imports pkg_resources, which newer
+    setuptools no longer ship.
+    """
+    spec = importlib.util.find_spec("face_recognition_models")
+    if spec is None or not spec.submodule_search_locations:
+        raise RuntimeError("the landmark backend needs the face-recognition-models package (pip install face-recognition-models)")
+    path = Path(next(iter(spec.submodule_search_locations))) / "models" / PREDICTOR_FILE
+    if not path.is_file():
+        raise RuntimeError(f"{path} is missing from the face-recognition-models package")
+    return path
+
+
+def _predictor():
+    """dlib's shape predictor, loaded once per thread (dlib objects are not shared between threads)."""
+    predictor = getattr(_local, "predictor", None)
+    if predictor is None:
+        import dlib
+
+        predictor = _local.predictor = dlib.shape_predictor(str(predictor_path()))
+    return predictor
+
+
+def detect_landmarks(grey: np.ndarray, box: Box) -> np.ndarray:
+    """The 68 iBUG landmarks, (68, 2) float input pixels, of the face in `box` of a grey image."""
+    import dlib
+
+    shape = _predictor()(np.ascontiguousarray(grey), dlib.rectangle(box.x, box.y, box.x + box.w, box.y + box.h))
+    return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+
+
+def mpeg4_points(landmarks_face: np.ndarray) -> FeaturePoints:
+    """The 19 MPEG-4 points from 68 landmarks given in face pixels."""
+    return FeaturePoints({pid: tuple(float(v) for v in landmarks_face[list(MPEG4_FROM_IBUG[pid])].mean(axis=0))
+                          for pid in POINT_IDS})
+
+
+def landmark_points(grey_frame: np.ndarray, face: Face) -> tuple[FeaturePoints, np.ndarray]:
+    """The 19 points (face pixels) and all 68 landmarks (face pixels) of the acquired face."""
+    marks = face.to_face(detect_landmarks(grey_frame, face.box))
+    return landmark_points_from(face, marks), marks
+
+
+def landmark_points_from(face: Face, marks: np.ndarray) -> FeaturePoints:
+    """The 19 points from 68 landmarks in face pixels.
+
+    Raises StepError (feature detection) where the landmarks fall outside the normalised face,
+    which happens only where the detected box holds no face.
+    """
+    inside = (marks[:, 0] > -0.1 * FACE_WIDTH) & (marks[:, 0] < 1.1 * FACE_WIDTH) & (marks[:, 1] > -0.1 * FACE_HEIGHT) & (marks[:, 1] < 1.1 * FACE_HEIGHT)
+    if inside.mean() < 0.9:
+        raise StepError(STEP_FEATURE_DETECTION, "the landmarks fall outside the detected face")
+    return mpeg4_points(marks)

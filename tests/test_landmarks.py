@@ -1,0 +1,76 @@
+"""The landmark backend (dlib's 68 points -> the 19 MPEG-4 points) and the rotation alignment."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec import Recognizer
+from emrec.errors import ModelError, StepError
+from emrec.landmarks import MPEG4_FROM_IBUG
+from emrec.points import POINT_IDS
+from emrec.recognizer import default_model_path, sample_image_path
+
+FIXTURES = Path(__file__).parent / "fixtures"
+#: FRL189 point numbers (see ../shared/datasets/README.md) of MPEG-4 points with an exact twin.
+FRL_FOR_MPEG4 = {"3.12": 18, "3.8": 22, "3.11": 23, "3.7": 27, "8.4": 87, "8.3": 93, "9.15": 55}
+
+
+def _tem(path: Path, scale: float) -> np.ndarray:
+    lines = path.read_text().split("\n")
+    n = int(lines[0])
+    return np.array([[float(v) for v in line.split()[:2]] for line in lines[1 : n + 1]]) * scale
+
+
+def test_mapping_covers_the_19_points():
+    assert set(MPEG4_FROM_IBUG) == set(POINT_IDS)
+    used = [i for ids in MPEG4_FROM_IBUG.values() for i in ids]
+    assert all(0 <= i < 68 for i in used) and len(used) == len(set(used))
+
+
+@pytest.mark.parametrize("stem", ["london_001_neutral", "london_002_neutral", "london_003_neutral"])
+def test_landmark_points_are_close_to_the_manual_ones(stem):
+    """Normalised mean error (by the inter-ocular distance) of the points with an exact FRL twin."""
+    rec = Recognizer(points="landmarks")
+    result = rec.recognize(FIXTURES / f"{stem}.jpg")
+    truth = _tem(FIXTURES / f"{stem}.tem", 600 / 1350)
+    iod = np.hypot(*(truth[1] - truth[0]))  # FRL points 0, 1: the pupils
+    errors = [np.hypot(*(np.array(result.points[m]) - truth[f])) / iod for m, f in FRL_FOR_MPEG4.items()]
+    assert np.mean(errors) < 0.08, dict(zip(FRL_FOR_MPEG4, np.round(errors, 3)))
+
+
+def _rotated(angle: float) -> np.ndarray:
+    img = cv2.imread(str(sample_image_path()))
+    h, w = img.shape[:2]
+    m = cv2.getRotationMatrix2D((w / 2, h / 2), angle, 1.0)
+    return cv2.warpAffine(img, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
+
+
+@pytest.mark.parametrize("angle", [5, 10, 15, 25, -25])
+def test_alignment_levels_the_eyes(angle):
+    a = Recognizer(model=None, points="landmarks", align=True).analyse(_rotated(angle))
+    p = a.points
+    right, left = a.face.to_frame(np.vstack([(p["3.12"] + p["3.8"]) / 2, (p["3.11"] + p["3.7"]) / 2]))
+    assert abs(np.degrees(np.arctan2(left[1] - right[1], left[0] - right[0]))) < 2.0
+    # The face's tilt in the input is the sample's own (about -5 degrees) minus the rotation.
+    assert a.face.rotation == pytest.approx(-5 - angle, abs=2.5)
+    # Points map back into the rotated input, on the face.
+    x, y = a.face.to_input(p.as_array()).mean(axis=0)
+    assert 250 < x < 550 and 250 < y < 600
+
+
+def test_alignment_finds_faces_the_upright_cascade_misses():
+    with pytest.raises(StepError, match="no face"):
+        Recognizer(model=None, points="landmarks", align=False).analyse(_rotated(25))
+    assert Recognizer(model=None, points="landmarks", align=True).analyse(_rotated(25)).face.rotation < -20
+
+
+def test_models_know_their_backend():
+    assert Recognizer(points="contour").points == "contour"
+    rec = Recognizer(points="landmarks")
+    assert rec.points == "landmarks" and rec.align
+    with pytest.raises(ModelError, match="trained on contour points"):
+        Recognizer(default_model_path("contour"), points="landmarks")
+    with pytest.raises(ValueError, match="points must be"):
+        Recognizer(points="sift")
