@@ -7,8 +7,8 @@ The same images for every configuration, in one run: all of ../shared/datasets/t
 present, the six London test fixtures repeated. "1 process" is Recognizer.recognize in a loop in
 a fresh process, single-threaded like a worker. The cluster figures are `emrec batch` as a user
 runs it (run_batch: chunks on the workers, rows written to a results folder), timed after the
-cluster has started and each worker has loaded the model and warmed up; the startup is printed
-apart. Each --repeats round measures every configuration once, in turn, so that load from other
+cluster has started and each worker has loaded the model and warmed up (the startup is printed
+apart), with no other cluster running. Each --repeats round measures every configuration once, in turn, so that load from other
 jobs on the machine hits them alike; the best round of each is reported.
 Target: >= 1.8x the single process with 2 workers on a 2-core machine.
 """
@@ -25,6 +25,7 @@ import logging
 import sys
 import tempfile
 import time
+from contextlib import contextmanager
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -97,19 +98,21 @@ def _cluster_cpu(client) -> float:
     return sum(client.run(time.process_time).values()) + time.process_time()
 
 
-def start_cluster(n_workers: int, files: list[str]):
-    """A LocalCluster as emrec batch makes it, with the model loaded and warmed up on every worker."""
-    from distributed import Client
+def cluster_label(n_workers: int) -> str:
+    return f"cluster, {n_workers} worker{'s' if n_workers > 1 else ''}"
 
+
+@contextmanager
+def warm_cluster(n_workers: int, files: list[str]):
+    """A LocalCluster as emrec batch makes it, with the model loaded and warmed up on every
+    worker: (client, seconds that took)."""
     from emrec.batch import dask_client, recognize_many
 
     t = time.perf_counter()
-    ctx = dask_client(None, n_workers=n_workers)
-    client = ctx.__enter__()
-    client.wait_for_workers(n_workers)
-    assert len(client.nthreads()) == n_workers and isinstance(client, Client)
-    recognize_many(files[: 4 * n_workers], client, chunk_size=1)  # loads the model, fills the caches
-    return ctx, client, time.perf_counter() - t
+    with dask_client(None, n_workers=n_workers) as client:
+        client.wait_for_workers(n_workers)
+        recognize_many(files[: 4 * n_workers], client, chunk_size=1)  # loads the model, fills the caches
+        yield client, time.perf_counter() - t
 
 
 def main() -> int:
@@ -131,28 +134,23 @@ def main() -> int:
         print(f"emrec batch benchmark: {len(files)} images: {what}")
         print(f"machine: {cores} cores; load average {load_before[0]:.2f} {load_before[1]:.2f} {load_before[2]:.2f} "
               "(1/5/15 min) before the run; chunk size {}".format(args.chunk_size))
-        clusters = {}
-        for n in args.workers:
-            ctx, client, startup = start_cluster(n, files)
-            clusters[n] = (ctx, client)
-            print(f"local cluster of {n} worker(s): started, model loaded and warmed up in {startup:.1f} s")
         best: dict[str, tuple[float, float]] = {}
-        try:
-            for r in range(args.repeats):
-                runs = [("1 process", lambda: in_new_process(single_process, files))]
-                runs += [(f"cluster, {n} worker{'s' if n > 1 else ''}",
-                          lambda n=n: on_cluster(files, clusters[n][1], tmp, args.chunk_size, r)) for n in args.workers]
-                for name, fn in runs:
-                    load = os.getloadavg()[0]
-                    seconds, cpu, failed = fn()
-                    print(f"  round {r + 1}: {name:20s} {seconds:7.2f} s  {len(files) / seconds:7.1f} images/s  "
-                          f"{len(files) / cpu:6.1f} images per CPU-s  (load {load:.2f} -> {os.getloadavg()[0]:.2f}; "
-                          f"{failed} images failed a step)")
-                    if name not in best or seconds < best[name][0]:
-                        best[name] = (seconds, cpu)
-        finally:
-            for ctx, _ in clusters.values():
-                ctx.__exit__(None, None, None)
+        for r in range(args.repeats):
+            runs = [("1 process", None)] + [(cluster_label(n), n) for n in args.workers]
+            for name, n in runs:
+                load = os.getloadavg()[0]
+                if n is None:
+                    seconds, cpu, failed = in_new_process(single_process, files)
+                    started = ""
+                else:  # a cluster only while it is measured: an idle one would take CPU from the others
+                    with warm_cluster(n, files) as (client, startup):
+                        seconds, cpu, failed = on_cluster(files, client, tmp, args.chunk_size, r)
+                    started = f"; started, loaded and warmed up in {startup:.1f} s before"
+                print(f"  round {r + 1}: {name:20s} {seconds:7.2f} s  {len(files) / seconds:7.1f} images/s  "
+                      f"{len(files) / cpu:6.1f} images per CPU-s  (load {load:.2f} -> {os.getloadavg()[0]:.2f}; "
+                      f"{failed} images failed a step{started})", flush=True)
+                if name not in best or seconds < best[name][0]:
+                    best[name] = (seconds, cpu)
     load_after = os.getloadavg()
     base = len(files) / best["1 process"][0]
     print(f"\nresults (best of {args.repeats} round(s)), {len(files)} images:")
@@ -161,7 +159,7 @@ def main() -> int:
         print(f"  {name:20s} {rate:7.1f} images/s   x{rate / base:.2f} of 1 process   "
               f"{len(files) / cpu:6.1f} images per CPU-second")
     if 1 in args.workers and 2 in args.workers:
-        one, two = (len(files) / best[f"cluster, {n} worker{'s' if n > 1 else ''}"][0] for n in (1, 2))
+        one, two = (len(files) / best[cluster_label(n)][0] for n in (1, 2))
         print(f"  2 workers / 1 worker: x{two / one:.2f}")
     print(f"load average after the run: {load_after[0]:.2f} {load_after[1]:.2f} {load_after[2]:.2f}. Other jobs share "
           "these cores: images per CPU-second shows the work done per image (its fall from 1 process is the "

@@ -69,6 +69,8 @@ class ExperimentConfig:
     leave_one_person_out: bool = True
     ablations: bool = True
     n_jobs: int | None = 2
+    points: str = "contour"
+    align: bool = False
 
 
 def _human_labels(root: Path) -> dict[str, str]:
@@ -110,7 +112,7 @@ class Experiment:
             raise ValueError("search must be 'per-partition' or 'per-split'")
         self.config = config
         self.progress = progress or (lambda items, desc: items)
-        self.recognizer = Recognizer(model=None)
+        self.recognizer = Recognizer(model=None, points=config.points, align=config.align)
         self.features: dict[str, Parameters | StepError] = {}
 
     # --- steps ---------------------------------------------------------------------------------
@@ -256,7 +258,8 @@ class Experiment:
                         "unlabelled": [{"file": u.path, "reason": u.reason} for u in self.dataset.unlabelled],
                         "human_labels": bool(human)},
             "config": {"seeds": self.config.seeds, "partitions": list(self.config.partitions), "folds": self.config.folds,
-                       "search": self.config.search, "grouped_folds": True},
+                       "search": self.config.search, "grouped_folds": True,
+                       "points": self.config.points, "align": self.config.align},
         }
         metrics["features"] = self.extract()
         metrics["partitions"] = self.partitions(human)

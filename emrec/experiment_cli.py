@@ -19,6 +19,9 @@ def register(subparsers) -> None:
     x.add_argument("--no-lopo", action="store_true", help="skip leave-one-person-out")
     x.add_argument("--no-ablations", action="store_true", help="skip the ablations of 6.2.4")
     x.add_argument("--jobs", type=int, default=2, help="parallel grid-search jobs (default 2)")
+    x.add_argument("--points", choices=("contour", "landmarks"), default="contour",
+                   help="feature points: the thesis's contours (default) or dlib's landmarks")
+    x.add_argument("--align", action="store_true", help="level tilted faces' eyes first (section 7.3)")
     x.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     x.set_defaults(func=cmd_experiment)
 
@@ -35,6 +38,7 @@ def cmd_experiment(args) -> int:
     config = ExperimentConfig(
         seeds=args.seeds, partitions=tuple(float(p) for p in args.partitions.split(",")), folds=args.folds,
         search=args.search, leave_one_person_out=not args.no_lopo, ablations=not args.no_ablations, n_jobs=args.jobs,
+        points=args.points, align=args.align,
     )
     t = time.perf_counter()
     metrics = Experiment(args.data, config, progress).run()

@@ -134,6 +134,8 @@ def build_blocks(metrics: dict, out: Path) -> list[tuple]:
     b.append(("h1", "emrec experiments (chapter 6 of the thesis)"))
     b.append(("p", f"Dataset `{ds['root']}` ({ds['source']}): {ds['n_images']} images of {ds['n_persons']} persons; "
                    f"per emotion: " + ", ".join(f"{e} {n}" for e, n in ds["per_emotion"].items()) + "."))
+    b.append(("p", f"Feature points: {cfg.get('points', 'contour')}" + (" (faces aligned by the eyes)" if cfg.get("align") else "")
+                   + (" — the thesis's method." if cfg.get("points", "contour") == "contour" else ", beside the thesis's contour method.")))
     b.append(("p", f"Every partition is person-independent (no person in training and testing) and balanced by "
                    f"emotion, over {cfg['seeds']} seeded random splits; C and gamma by person-grouped "
                    f"{cfg['folds']}-fold grid search ({cfg['search']}). The thesis's figures come from RaFD "

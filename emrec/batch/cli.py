@@ -60,7 +60,7 @@ def cmd_batch(args) -> int:
         from . import runner
     except ModuleNotFoundError as exc:
         raise EmrecError(f"emrec batch needs {exc.name}: pip install 'emrec[batch]' (dask[distributed], pandas, pyarrow)") from None
-    if args.verbose < 2:  # a local cluster's scheduler runs in this process: its INFO lines are noise
+    if getattr(args, "verbose", 0) < 2:  # a local cluster's scheduler runs in this process: its INFO lines are noise
         logging.getLogger("distributed").setLevel(logging.WARNING)
     # SIGTERM (a scheduler's or container's stop) ends the run as Ctrl-C does: the local cluster
     # shuts down and the results written so far stay for the next run.
