@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -73,6 +73,7 @@ class Face:
         that the eyes are level (rotation alignment, future work of section 7.3).
     rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
+    detected : every face the detector found, as input-pixel boxes, largest first.
     """
 
     box: Box
@@ -82,6 +83,14 @@ class Face:
     frame: np.ndarray | None = None
     rotation: float = 0.0
     frame_to_input: np.ndarray | None = None
+    detected: tuple[Box, ...] = ()
+
+    def input_box(self, box: Box | None = None) -> Box:
+        """A box of the frame (default: the face's box) as an axis-aligned box of input pixels."""
+        c = self.box_corners(box or self.box)
+        x0, y0 = np.floor(c.min(axis=0)).astype(int)
+        x1, y1 = np.ceil(c.max(axis=0)).astype(int)
+        return Box(int(x0), int(y0), int(x1 - x0), int(y1 - y0))
 
     def to_frame(self, points: np.ndarray) -> np.ndarray:
         """Map (N, 2) points of the 270x300 face to frame pixels."""
@@ -227,19 +236,32 @@ def acquire_face(
         about the face's centre leaves that centre, and so the box, where it was.
     """
     raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
+    # Equalised over the whole input in every case, so that an aligned face is normalised from
+    # the same grey values as an upright one.
+    grey = cv2.equalizeHist(raw)
     frame_to_input = None
     if rotation:
         h, w = raw.shape
         c = centre or (w / 2.0, h / 2.0)
         to_frame = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), float(rotation), 1.0)
-        raw = cv2.warpAffine(raw, to_frame, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        size = (w, h)
+        if box is not None:
+            # Only the face's surroundings are needed: warp a square of twice its size about
+            # the centre rather than the whole image (a few times faster on a photo).
+            side = int(2 * max(box.w, box.h))
+            ox, oy = c[0] - side / 2.0, c[1] - side / 2.0
+            to_frame[:, 2] -= (ox, oy)
+            box = Box(int(round(box.x - ox)), int(round(box.y - oy)), box.w, box.h)
+            size = (side, side)
+        raw = cv2.warpAffine(raw, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
-    grey = cv2.equalizeHist(raw)
     if box is None:
         faces = detect_faces(grey, options)
         box = closest_face(faces)
     else:
         faces = [box]
     extended = extend_to_chin(box)
-    return Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended),
+    face = Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended),
                 frame=raw, rotation=float(rotation), frame_to_input=frame_to_input)
+    return replace(face, detected=tuple(face.input_box(f) for f in faces))

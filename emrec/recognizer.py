@@ -83,7 +83,10 @@ class Result:
 
     emotion is the emotion by distance parameters, the one the thesis publishes (appendix E.2);
     emotion_by_angles the angle parameters' answer. Points are in input-image pixels, keyed by
-    MPEG-4 id; points_face in the 270x300 normalised face.
+    MPEG-4 id; points_face in the 270x300 normalised face. face: "box" and "extended_box" are
+    input-pixel boxes [x, y, w, h] (around the rotated box where the face was aligned),
+    "rotation" the degrees it was turned by, "corners" the extended box's corners in the input.
+    faces: every detected face's box, largest first.
     """
 
     source: str | None
@@ -288,7 +291,7 @@ class Recognizer:
         b = face.box
         box = Box(int(round(centre[0] - b.w / 2)), int(round(centre[1] - b.h / 2)), b.w, b.h)
         aligned = acquire_face(img, self.detector, rotation=angle, centre=(float(centre[0]), float(centre[1])), box=box)
-        return replace(aligned, faces=face.faces)
+        return replace(aligned, detected=face.detected)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.
@@ -393,8 +396,10 @@ class Recognizer:
             step_imgs = step_images(a.image, a.face, a.contours, a.points)
         return Result(
             source=a_source(image),
-            face={"box": a.face.box.to_list(), "extended_box": a.face.extended_box.to_list()},
-            faces=[b.to_list() for b in a.face.faces],
+            face={"box": a.face.input_box().to_list(), "extended_box": a.face.input_box(a.face.extended_box).to_list(),
+                  "rotation": round(a.face.rotation, 2),
+                  "corners": [[round(float(x), 1), round(float(y), 1)] for x, y in a.face.box_corners()]},
+            faces=[b.to_list() for b in a.face.detected],
             points={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_input)},
             points_face={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_face)},
             wrinkles=dict(a.contours.wrinkles),

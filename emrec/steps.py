@@ -44,14 +44,15 @@ def _draw(img: np.ndarray, contours, colour, dy: int = 0) -> None:
 
 
 def face_detection_image(image: np.ndarray, face: Face) -> np.ndarray:
-    """The input with every detected face (thin) and the chosen, chin-extended face (thick)."""
+    """The input with every detected face (thin) and the chosen face (thick) with its chin
+    extension; rotated where the face was aligned."""
     out = image.copy()
     t = max(1, image.shape[1] // 400)
-    for b in face.faces:
+    for b in face.detected:
         cv2.rectangle(out, (b.x, b.y), (b.x + b.w, b.y + b.h), CYAN, t)
-    b, e = face.box, face.extended_box
-    cv2.rectangle(out, (b.x, b.y), (b.x + b.w, b.y + b.h), GREEN, 2 * t)
-    cv2.rectangle(out, (e.x, e.y), (e.x + e.w, e.y + e.h), RED, t)
+    for box, colour, thickness in ((face.box, GREEN, 2 * t), (face.extended_box, RED, t)):
+        corners = face.box_corners(box).round().astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [corners], True, colour, thickness)
     return out
 
 

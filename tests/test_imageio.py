@@ -520,8 +520,11 @@ def _wipe_mouth(bgr: np.ndarray, box: Box) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def mouthless(tmp_path_factory, recognizer):
-    """The six fixtures with their mouths blurred away, and what recognize() made of each."""
+def mouthless(tmp_path_factory):
+    """The six fixtures with their mouths blurred away, and what recognize() made of each, with
+    the contour backend: it looks for the mouth's contours. (A landmark model always fits a whole
+    face shape, mouth included: it can't tell that a mouth is missing.)"""
+    recognizer = Recognizer(points="contour")
     d = tmp_path_factory.mktemp("mouthless")
     outcomes = {}
     for f in ALL_FIXTURES:

@@ -47,11 +47,20 @@ TASKS_PER_THREAD = 2
 #: Thread-count variables set to 1 in every worker (before numpy and OpenCV load).
 SINGLE_THREAD_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
-#: Dask settings of the local cluster's workers. Dask's nannies set MALLOC_TRIM_THRESHOLD_, which
-#: also switches off glibc's adaptive mmap threshold: every image-sized array is then mmap'ed and
-#: unmapped again, which cost the pipeline 10-20% CPU per image (measured on the taiwanese set).
-#: None leaves the variable unset (Dask's way to drop one of its pre-spawn variables).
-LOCAL_WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None}
+#: Dask settings of the local cluster (measured on this 2-core machine, see docs/batch.md):
+#: - Dask's nannies set MALLOC_TRIM_THRESHOLD_, which also switches off glibc's adaptive mmap
+#:   threshold: every image-sized array is then mapped and unmapped again, 10-20% more CPU per
+#:   image. None leaves the variable unset (Dask's way to drop one of its pre-spawn variables).
+#: - Dask's housekeeping (event-loop ticks every 20 ms, the statistical profiler, memory and system
+#:   monitors) took 2.5% of a core per idle worker and 4% in the driver; these intervals bring it to
+#:   0.3% and 1.5%, CPU the workers get back. What they slow is only the dashboard's detail.
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+    "distributed.admin.tick.interval": "500ms",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.worker.profile.enabled": False,
+}
 
 PLUGIN_PREFIX = "emrec-recognizer"
 
@@ -269,7 +278,7 @@ def dask_client(client=None, *, n_workers: int | None = None, dashboard: bool = 
         raise BatchError(f"--workers must be at least 1, got {n}")
     # The scheduler's HTTP server (health, metrics; the dashboard when asked) listens on a free
     # loopback port, never on 8787 of all interfaces.
-    with dask.config.set(LOCAL_WORKER_CONFIG), \
+    with dask.config.set(LOCAL_CLUSTER_CONFIG), \
             LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                          dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": dashboard},
                          env=dict(SINGLE_THREAD_ENV), silence_logs=logging.ERROR) as cluster, \
