@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark experiment clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-batch experiment clean
 
 setup:
 	tools/setup.sh
@@ -31,6 +31,9 @@ serve: setup-web
 
 load-web: setup-test
 	.venv/bin/python benchmarks/load_web.py
+
+benchmark-batch: setup-test
+	.venv/bin/python benchmarks/bench_batch.py
 
 clean:
 	rm -rf out .pytest_cache

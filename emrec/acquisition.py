@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
@@ -74,6 +74,7 @@ class Face:
     rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     detected : every face the detector found, as input-pixel boxes, largest first.
+    input_greys : the input's grey and equalised grey images (for a second, aligned pass).
     """
 
     box: Box
@@ -84,6 +85,7 @@ class Face:
     rotation: float = 0.0
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
+    input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def input_box(self, box: Box | None = None) -> Box:
         """A box of the frame (default: the face's box) as an axis-aligned box of input pixels."""
@@ -227,6 +229,7 @@ def acquire_face(
     rotation: float = 0.0,
     centre: tuple[float, float] | None = None,
     box: Box | None = None,
+    greys: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Face:
     """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions.
 
@@ -234,11 +237,16 @@ def acquire_face(
         (default: the image centre) before detection, to level a tilted face's eyes (section 7.3).
     box : the face's box in the (rotated) frame, known already: no detection is run. Rotating
         about the face's centre leaves that centre, and so the box, where it was.
+    greys : the input's grey and equalised grey images, where already made (a second pass).
     """
-    raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
     # Equalised over the whole input in every case, so that an aligned face is normalised from
     # the same grey values as an upright one.
-    grey = cv2.equalizeHist(raw)
+    if greys is None:
+        raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
+        grey = cv2.equalizeHist(raw)
+    else:
+        raw, grey = greys
+    input_greys = (raw, grey)
     frame_to_input = None
     if rotation:
         h, w = raw.shape
@@ -246,9 +254,10 @@ def acquire_face(
         to_frame = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), float(rotation), 1.0)
         size = (w, h)
         if box is not None:
-            # Only the face's surroundings are needed: warp a square of twice its size about
-            # the centre rather than the whole image (a few times faster on a photo).
-            side = int(2 * max(box.w, box.h))
+            # Only the face's surroundings are needed: warp a square about the centre rather than
+            # the whole image (a few times faster on a photo). 1.7 box sides hold the chin-extended
+            # box at any rotation (its corners lie within 0.8 sides of the centre).
+            side = int(1.7 * max(box.w, box.h))
             ox, oy = c[0] - side / 2.0, c[1] - side / 2.0
             to_frame[:, 2] -= (ox, oy)
             box = Box(int(round(box.x - ox)), int(round(box.y - oy)), box.w, box.h)
@@ -263,5 +272,5 @@ def acquire_face(
         faces = [box]
     extended = extend_to_chin(box)
     face = Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended),
-                frame=raw, rotation=float(rotation), frame_to_input=frame_to_input)
+                frame=raw, rotation=float(rotation), frame_to_input=frame_to_input, input_greys=input_greys)
     return replace(face, detected=tuple(face.input_box(f) for f in faces))

@@ -40,6 +40,15 @@ class TrainedSVM:
     def predict(self, X: np.ndarray) -> np.ndarray:
         return self.svc.predict(np.atleast_2d(X))
 
+    def predict_with_scores(self, X: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Labels and one-vs-rest scores from one decision_function call.
+
+        The label is the class of the highest score: the most one-vs-one votes (LibSVM's rule),
+        and where votes tie the higher summed confidence rather than LibSVM's lower class index.
+        """
+        s = self.scores(X)
+        return self.svc.classes_[np.argmax(s, axis=1)], s
+
     def scores(self, X: np.ndarray) -> np.ndarray:
         """One-vs-rest decision values, (n, n_classes) in `classes` order: higher = more likely."""
         d = self.svc.decision_function(np.atleast_2d(X))

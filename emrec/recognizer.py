@@ -290,7 +290,8 @@ class Recognizer:
         centre = face.box_corners(face.box).mean(axis=0)
         b = face.box
         box = Box(int(round(centre[0] - b.w / 2)), int(round(centre[1] - b.h / 2)), b.w, b.h)
-        aligned = acquire_face(img, self.detector, rotation=angle, centre=(float(centre[0]), float(centre[1])), box=box)
+        aligned = acquire_face(img, self.detector, rotation=angle, centre=(float(centre[0]), float(centre[1])), box=box,
+                               greys=face.input_greys)
         return replace(aligned, detected=face.detected)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
@@ -365,8 +366,9 @@ class Recognizer:
             for roi in ROIS:
                 svm = model.svms[f"{roi}_{kind}"]
                 x = parameters.vector(kind, roi, scaled=scaled, averaged=averaged)
-                au_codes[kind][roi] = int(svm.predict(x)[0])
-                scores[kind][roi] = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(x)[0])}
+                label, values = svm.predict_with_scores(x)
+                au_codes[kind][roi] = int(label[0])
+                scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         return Classification(au_codes, emotions, scores)
 

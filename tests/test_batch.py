@@ -8,6 +8,7 @@ taiwanese set is read in place (skipped where absent), never copied.
 
 from __future__ import annotations
 
+import inspect
 import json
 import logging
 import os
@@ -131,7 +132,7 @@ def worker_plugins(client) -> dict[str, dict]:
 
 def test_timing_stages_match_the_core(recognised):
     _, result = recognised
-    assert tuple(result.timings_ms) == TIMING_STAGES, "Recognizer.timings_ms changed: update emrec/batch/rows.py"
+    assert set(result.timings_ms) == set(TIMING_STAGES), "Recognizer.timings_ms changed: update emrec/batch/rows.py"
 
 
 def test_a_row_fills_every_column(schema, recognised):
@@ -176,22 +177,25 @@ def test_collect_inputs(tmp_path, fixture_images, fixtures_dir):
         collect_inputs(tmp_path / "nothing")
 
 
+CORE_HAS_POINTS = "points" in inspect.signature(Recognizer.__init__).parameters
+
+
 def test_points_backends():
     assert recognizer_options(None) == {}
     assert recognizer_options("contour") in ({}, {"points": "contour"})
-    import inspect
-
-    if "points" not in inspect.signature(Recognizer.__init__).parameters:
+    if CORE_HAS_POINTS:
+        with pytest.raises(BatchError, match="points must be one of"):
+            RecognizerSpec.create(points="nonsense")
+        assert RecognizerSpec.create(points="contour").points == "contour"
+        assert RecognizerSpec.create().points == Recognizer().points  # the model's backend
+    else:
         with pytest.raises(BatchError, match="only the 'contour'"):
-            recognizer_options("landmarks")
+            RecognizerSpec.create(points="landmarks")
 
 
 def test_cli_refuses_unknown_points_and_bad_options(tmp_path, fixtures_dir, capsys):
-    import inspect
-
-    if "points" not in inspect.signature(Recognizer.__init__).parameters:
-        assert main(["batch", str(fixtures_dir), "--out", str(tmp_path / "r"), "--points", "landmarks"]) == 2
-        assert "only the 'contour' feature-point backend" in capsys.readouterr().err
+    assert main(["batch", str(fixtures_dir), "--out", str(tmp_path / "r"), "--points", "nonsense"]) == 2
+    assert "points" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["batch", str(fixtures_dir), "--out", str(tmp_path / "r"), "--scheduler", "tcp://127.0.0.1:1", "--workers", "2"])
     assert "--workers" in capsys.readouterr().err
@@ -260,6 +264,18 @@ def test_iter_recognize_yields_chunks(client, fixture_images):
     frames = list(iter_recognize(fixture_images, client, chunk_size=2, max_in_flight=1))
     assert sum(map(len, frames)) == len(fixture_images) and max(map(len, frames)) == 2
     assert pd.concat(frames)["file"].tolist() == [str(p) for p in fixture_images]  # one in flight: in order
+
+
+@pytest.mark.skipif(not CORE_HAS_POINTS, reason="the core has one feature-point backend")
+def test_points_option_reaches_the_workers(client, tmp_path, fixture_images):
+    contour = Recognizer(points="contour")
+    files = [str(p) for p in fixture_images[:3]]
+    df = recognize_many(files, client, points="contour")
+    assert_equal_to_single_process(df, contour, result_schema(contour.model), files)
+    run_batch(files, tmp_path / "res", client)  # the default model and its backend
+    if RecognizerSpec.create(points="contour").model_sha256 != RecognizerSpec.create().model_sha256:
+        with pytest.raises(BatchError, match="holds results made with"):
+            run_batch(files, tmp_path / "res", client, points="contour")
 
 
 def test_run_batch_resumes_exports_and_retries(client, recognizer, schema, recognised, tmp_path, fixture_images,

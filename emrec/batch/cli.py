@@ -8,7 +8,11 @@ import logging
 import signal
 import sys
 
+from .. import recognizer
 from ..errors import EmrecError
+
+#: The feature-point backends of the core (the contour points of Algorithm 4, and others).
+POINT_BACKENDS = getattr(recognizer, "POINT_BACKENDS", ("contour",))
 
 DESCRIPTION = """\
 Recognise every image of INPUT (a folder, recursively; a manifest.csv; an image; or a text file
@@ -36,7 +40,8 @@ def register(subparsers) -> None:
     b.add_argument("--scheduler", metavar="ADDRESS",
                    help="address of a running Dask scheduler (tcp://host:8786) or its scheduler file (.json)")
     b.add_argument("--workers", type=int, metavar="N", help="worker processes of the local cluster (default: one per core)")
-    b.add_argument("--points", metavar="BACKEND", help="feature-point backend (this emrec: contour)")
+    b.add_argument("--points", metavar="BACKEND",
+                   help=f"feature-point backend: {' or '.join(POINT_BACKENDS)} (default: the model's)")
     b.add_argument("--model", help="model file (default: the model shipped with emrec)")
     b.add_argument("--chunk-size", type=int, default=None, metavar="K", help="images per task (default 32)")
     b.add_argument("--retry-errors", action="store_true", help="recognise again the images that have only error rows")

@@ -16,6 +16,7 @@ error_step, error_reason       string       the step that failed (StepError.step
 faces_found                    int32        number of faces the detector found
 face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.face["box"])
 extended_x ... extended_h      int32        the box extended over the chin (Result.face["extended_box"])
+face_rotation                  float64      degrees the face was turned by to level its eyes (alignment)
 emotion, emotion_by_angles     string       the emotion by distance and by angle parameters
 au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25
 wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
@@ -40,9 +41,9 @@ from ..errors import StepError
 from ..parameters import ANGLES, DISTANCES, PARAMETER_TYPES, ROIS
 from ..points import POINT_IDS
 
-#: Stages of Result.timings_ms, in pipeline order. The core has no constant for them; a test
-#: (test_timing_stages_match_the_core) keeps this list and Recognizer.recognize in step.
-TIMING_STAGES = ("read", "face_acquisition", "contours", "feature_points", "parameters", "classification", "total")
+#: Stages of Result.timings_ms (their order in it depends on the points backend). The core has
+#: no constant for them; a test (test_timing_stages_match_the_core) keeps the two in step.
+TIMING_STAGES = ("read", "face_acquisition", "feature_points", "contours", "parameters", "classification", "total")
 
 #: The SVMs whose scores are kept, per parameter type: the two ROI SVMs and the emotion SVM.
 SCORE_SVMS = (*ROIS, "emotion")
@@ -64,6 +65,7 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     ("faces_found", pa.int32()),
     *((f"face_{c}", pa.int32()) for c in _BOX),
     *((f"extended_{c}", pa.int32()) for c in _BOX),
+    ("face_rotation", pa.float64()),
     ("emotion", pa.string()),
     ("emotion_by_angles", pa.string()),
     *((f"au_code_{kind}_{roi}", pa.int64()) for kind in PARAMETER_TYPES for roi in ROIS),
@@ -112,6 +114,7 @@ def result_rows(file: str, result) -> list[dict[str, Any]]:
     }
     row.update(zip((f"face_{c}" for c in _BOX), result.face["box"]))
     row.update(zip((f"extended_{c}" for c in _BOX), result.face["extended_box"]))
+    row["face_rotation"] = result.face.get("rotation")
     row["emotion"] = result.emotion
     row["emotion_by_angles"] = result.emotion_by_angles
     for kind, codes in result.au_codes.items():

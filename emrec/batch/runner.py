@@ -32,7 +32,7 @@ from .. import __version__
 from ..datasets import is_image_file, load_dataset
 from ..errors import DatasetError, StepError
 from ..model import EmrecModel
-from ..recognizer import Recognizer, default_model_path
+from ..recognizer import Recognizer, default_model_path, sample_image_path
 from .rows import (STEP_WORKER, error_row, normalise_path, result_rows, result_schema, rows_table,
                    step_error_row, unexpected_error_row)
 from .store import BatchError, ResultStore, is_store, read_store
@@ -40,7 +40,7 @@ from .store import BatchError, ResultStore, is_store, read_store
 log = logging.getLogger("emrec.batch")
 
 #: Images per task: large enough that the scheduler's per-task cost (about a millisecond) is
-#: small against the work (20-50 ms per image), small enough to spread over the workers evenly.
+#: small against the work (10-50 ms per image), small enough to spread over the workers evenly.
 DEFAULT_CHUNK_SIZE = 32
 #: Tasks in flight per worker thread: one running, one queued so no worker waits for the driver.
 TASKS_PER_THREAD = 2
@@ -142,7 +142,11 @@ def recognizer_options(points: str | None) -> dict[str, Any]:
 
 @dataclass(frozen=True)
 class RecognizerSpec:
-    """What a worker needs to build the Recognizer: the model file's text and the options."""
+    """What a worker needs to build the Recognizer: the model file's text and the options.
+
+    points is the backend in effect (the model's own where none was asked for), so that results
+    made with and without an explicit --points of the same model count as the same.
+    """
 
     model_label: str
     model_text: str = field(repr=False)
@@ -152,18 +156,25 @@ class RecognizerSpec:
 
     @classmethod
     def create(cls, model: str | os.PathLike | EmrecModel = "default", points: str | None = None) -> "RecognizerSpec":
-        recognizer_options(points)  # refuse an unknown backend before anything starts
+        options = recognizer_options(points)  # refuse a backend this core lacks before anything starts
         if isinstance(model, EmrecModel):
             with tempfile.TemporaryDirectory() as tmp:
-                text = model.save(Path(tmp) / "model.json").read_text(encoding="utf-8")
+                path = model.save(Path(tmp) / "model.json")
+                text = path.read_text(encoding="utf-8")
             label = "(in-memory model)"
         else:
-            path = default_model_path() if model == "default" else Path(model)
-            EmrecModel.load(path)  # a missing, foreign or damaged model fails here, once, not per image
-            text = path.read_text(encoding="utf-8")
+            # The file Recognizer(model) loads: the shipped model of the backend, or the one given.
+            path = (default_model_path(points) if points else default_model_path()) if model == "default" else Path(model)
+            text = path.read_text(encoding="utf-8") if path.is_file() else ""
             label = "default" if model == "default" else os.path.abspath(path)
-        return cls(label, text, hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                   recognizer_options(points).get("points"))
+        try:  # a missing, foreign or damaged model, or one of another backend, fails here, once
+            recognizer = Recognizer(model if isinstance(model, EmrecModel) else path, **options)
+        except ValueError as exc:
+            raise BatchError(str(exc)) from None
+        spec = cls(label, text, hashlib.sha256(text.encode("utf-8")).hexdigest(),
+                   getattr(recognizer, "points", points))
+        _SCHEMAS.setdefault((spec.model_sha256, spec.points), result_schema(recognizer.model))
+        return spec
 
     @property
     def plugin_name(self) -> str:
@@ -220,6 +231,10 @@ def _plugin_class():
                                  f"{self.spec.emrec_version}: install the same emrec on every machine")
             limit_threads()
             self.recognizer = self.spec.build()
+            try:  # load what the first image would (e.g. the landmark predictor) now, not in a task
+                self.recognizer.recognize(sample_image_path())
+            except Exception as exc:  # noqa: BLE001 - a warm-up only
+                log.debug("warm-up on the sample image failed: %s", exc)
 
     return RecognizerPlugin
 

@@ -90,13 +90,13 @@ class RecognitionFailed(EmrecError):
 class SerialRecognizer(Recognizer):
     """A Recognizer whose pipeline runs one image at a time across every recognizer sharing `lock`.
 
-    The core keeps a single OpenCV Haar cascade per process, and a CascadeClassifier must not run
-    detectMultiScale in two threads at once. Recognition requests and the images of a running job
-    take turns image by image, so the service stays responsive during a job; OpenCV still uses
-    every core inside each detection.
+    Recognition requests and the images of a running job take turns image by image, so the
+    service stays responsive during a job and one request never slows another down twice; OpenCV
+    still uses every core inside each detection. (The core's cascade and landmark model are per
+    thread, so this is about fairness and memory, not correctness.)
     """
 
-    def __init__(self, model, lock: threading.Lock):
+    def __init__(self, model, lock: threading.RLock):
         super().__init__(model)
         self._pipeline_lock = lock
 
@@ -222,7 +222,8 @@ class Service:
         self.roots = DataRoots(list(data_roots))
         self.max_upload_bytes = int(max_upload_bytes)
         self.max_pixels = int(max_pixels)
-        self.pipeline_lock = threading.Lock()
+        # Re-entrant: step_images runs analyse inside the same turn.
+        self.pipeline_lock = threading.RLock()
         self.model_path: Path | None = None
         if isinstance(model, EmrecModel) or model is None:
             loaded = model
