@@ -658,9 +658,10 @@ def make_test_data(folder: Path) -> dict:
     shutil.copy(sample_image_path(), outside / "sample.jpg")
     (root / "notes.jpg").write_text("not an image")
     cv2.imwrite(str(root / "blank.png"), np.full((240, 320, 3), 128, np.uint8))
-    # A camera-sized frame (VGA-like): a whole 800x800 frame (1.9 MB) is many UDP fragments, which
-    # best-effort delivery (the sensor-data QoS) loses under load.
-    bgr = cv2.resize(read_image(sample_image_path()), (480, 480), interpolation=cv2.INTER_AREA)
+    # A frame that fits Fast DDS's shared-memory segment (512 KB by default): larger frames go as
+    # many UDP fragments, which best-effort delivery (the sensor-data QoS) loses on a loaded machine
+    # (800x800 and 480x480 frames were lost here).
+    bgr = cv2.resize(read_image(sample_image_path()), (320, 320), interpolation=cv2.INTER_AREA)
     (folder / "sample.bgr").write_bytes(bgr.tobytes())
     return {"root": root, "good": root / "sample.jpg", "outside": outside / "sample.jpg",
             "not_image": root / "notes.jpg", "no_face": root / "blank.png", "missing": root / "missing.jpg",
