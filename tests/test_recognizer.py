@@ -6,7 +6,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import emrec
 from emrec import EMOTIONS, Recognizer, load_dataset
 from emrec.datasets import person_split
 from emrec.errors import DatasetError, ModelError
