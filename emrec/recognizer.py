@@ -199,7 +199,7 @@ class Recognizer:
 
     def analyse(self, image: ImageInput) -> Analysis:
         """Run the pipeline up to the parameters. Raises StepError naming the step (and file)."""
-        source = os.fspath(image) if isinstance(image, (str, os.PathLike)) else None
+        source = a_source(image)
         try:
             timings: dict[str, float] = {}
             t = time.perf_counter()
