@@ -127,7 +127,7 @@ def test_missing_file_is_a_dataset_error(tmp_path):
 
 def test_landmark_backend_nme_on_the_fixtures():
     """All 19 points, normalised by the eye-centre distance: the landmark backend's target is 0.05
-    (0.047 mean over the 102 frl_london faces); each fixture must stay below 0.08."""
+    (0.033 mean over the 99 frl_london faces it finds); each fixture must stay below 0.08."""
     rec = Recognizer(points="landmarks")
     for stem in STEMS:
         frl = read_tem(FIXTURES / f"{stem}.tem") * FIXTURE_SCALE
