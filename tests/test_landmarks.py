@@ -8,6 +8,7 @@ import pytest
 
 from emrec import Recognizer
 from emrec.errors import ModelError, StepError
+from emrec.groundtruth import read_tem
 from emrec.landmarks import MPEG4_FROM_IBUG
 from emrec.points import POINT_IDS
 from emrec.recognizer import default_model_path, sample_image_path
@@ -15,12 +16,6 @@ from emrec.recognizer import default_model_path, sample_image_path
 FIXTURES = Path(__file__).parent / "fixtures"
 #: FRL189 point numbers (see ../shared/datasets/README.md) of MPEG-4 points with an exact twin.
 FRL_FOR_MPEG4 = {"3.12": 18, "3.8": 22, "3.11": 23, "3.7": 27, "8.4": 87, "8.3": 93, "9.15": 55}
-
-
-def _tem(path: Path, scale: float) -> np.ndarray:
-    lines = path.read_text().split("\n")
-    n = int(lines[0])
-    return np.array([[float(v) for v in line.split()[:2]] for line in lines[1 : n + 1]]) * scale
 
 
 def test_mapping_covers_the_19_points():
@@ -34,7 +29,7 @@ def test_landmark_points_are_close_to_the_manual_ones(stem):
     """Normalised mean error (by the inter-ocular distance) of the points with an exact FRL twin."""
     rec = Recognizer(points="landmarks")
     result = rec.recognize(FIXTURES / f"{stem}.jpg")
-    truth = _tem(FIXTURES / f"{stem}.tem", 600 / 1350)
+    truth = read_tem(FIXTURES / f"{stem}.tem") * (600 / 1350)
     iod = np.hypot(*(truth[1] - truth[0]))  # FRL points 0, 1: the pupils
     errors = [np.hypot(*(np.array(result.points[m]) - truth[f])) / iod for m, f in FRL_FOR_MPEG4.items()]
     assert np.mean(errors) < 0.08, dict(zip(FRL_FOR_MPEG4, np.round(errors, 3)))
