@@ -25,7 +25,8 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class TrainedSVM:
-    """One trained SVM and how its C and gamma were chosen."""
+    """One trained SVM (or the pipeline of an emotion stage beyond the thesis, emrec.emotion) and
+    how its C and gamma were chosen."""
 
     svc: SVC
     C: float
@@ -57,7 +58,7 @@ class TrainedSVM:
     def info(self) -> dict:
         return {"C": self.C, "gamma": self.gamma, "selection": self.selection, "cv_accuracy": self.cv_accuracy,
                 "classes": [c if isinstance(c, str) else int(c) for c in self.classes],
-                "support_vectors": int(self.svc.support_vectors_.shape[0])}
+                "support_vectors": int(self.svc.support_vectors_.shape[0]) if hasattr(self.svc, "support_vectors_") else None}
 
 
 def _svc(C: float, gamma: float) -> SVC:

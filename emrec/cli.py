@@ -11,6 +11,7 @@ from pathlib import Path
 
 from . import __version__, facs
 from .datasets import load_dataset
+from .emotion import EMOTION_STAGES
 from .errors import EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
 from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
@@ -27,7 +28,7 @@ def _progress(enabled: bool, desc: str):
 
 
 def _recognizer(args) -> Recognizer:
-    return Recognizer(args.model or "default", points=args.points)
+    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage)
 
 
 def cmd_recognize(args) -> int:
@@ -65,6 +66,7 @@ def cmd_recognize(args) -> int:
             )
             log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
             log.info("  face %s of %d found; wrinkles %s", result.face["box"], len(result.faces), result.wrinkles)
+            log.info("  emotion by stage (%s shown): %s", result.emotion_stage, result.emotions)
     return 1 if failed == len(images) else 0
 
 
@@ -90,7 +92,7 @@ def cmd_train(args) -> int:
     report = rec.train(
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
-        progress=_progress(not args.quiet, "features"),
+        progress=_progress(not args.quiet, "features"), emotion_stage=args.stage,
     )
     _print_failures(report.failures)
     rec.model.save(args.out)
@@ -119,9 +121,12 @@ def cmd_evaluate(args) -> int:
         return 0
     _print_failures(report.failures)
     for kind, ev in report.evaluations.items():
-        print(format_report(ev, title=f"Emotion by {kind} parameters"))
-        roi = report.roi_accuracy[kind]
-        print(f"AU accuracy by {kind}: ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
+        if kind in report.roi_accuracy:
+            print(format_report(ev, title=f"Emotion by {kind} parameters (the thesis's stage)"))
+            roi = report.roi_accuracy[kind]
+            print(f"AU accuracy by {kind}: ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
+        else:
+            print(format_report(ev, title=f"Emotion by the {kind} stage") + "\n")
     print(f"evaluated {report.n_images} images in {report.seconds:.1f} s "
           f"({report.seconds / max(report.n_images, 1):.3f} s per image)")
     return 0
@@ -139,6 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="one JSON result per line")
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
+    r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")
@@ -153,6 +159,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="feature points: the thesis's contours (default) or dlib's 68 landmarks")
     t.add_argument("--align", action="store_true", help="level the eyes by rotating tilted faces (future work, 7.3)")
     t.add_argument("--jobs", type=int, default=None, help="parallel grid-search jobs (default 1)")
+    t.add_argument("--stage", choices=EMOTION_STAGES, default="thesis",
+                   help="the model's emotion stage: the thesis's third SVM (default), fusion of the ROI SVMs' scores, "
+                        "or the single-phase classifier (all three are trained)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_train)
 
@@ -162,6 +171,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--json", action="store_true", help="machine-readable metrics")
     e.add_argument("--plots", metavar="DIR", help="write confusion-matrix and ROC images to DIR")
     e.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
+    e.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage (default: the model's; all are evaluated)")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     e.set_defaults(func=cmd_evaluate)
 

@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .canonical import CanonicalFace
 from .constants import ANGLE_SCALE, DISTANCE_SCALE
 from .points import FeaturePoints
 
@@ -103,11 +104,13 @@ def angle(p1: np.ndarray, p2: np.ndarray, p3: np.ndarray) -> float:
 class Parameters:
     """Raw (unscaled) parameters of one face: names and values per type and ROI.
 
-    values[type][roi] is a float vector ending with the wrinkle state as 0/1.
+    values[type][roi] is a float vector ending with the wrinkle state as 0/1. canonical: the
+    canonical face (emrec.canonical), the input of the single-phase emotion stage.
     """
 
     names: dict[str, dict[str, tuple[str, ...]]]
     values: dict[str, dict[str, np.ndarray]]
+    canonical: CanonicalFace | None = None
 
     def vector(self, kind: str, roi: str, scaled: bool = True, averaged: bool = False) -> np.ndarray:
         """The SVM input of section 6.2.4: distances / 250 and angles / 360; the wrinkle state is

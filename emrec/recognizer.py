@@ -28,6 +28,8 @@ from .evaluation import FAILED, Evaluation, evaluate
 from .imageio import ImageInput, load
 from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
+from .canonical import canonical_face
+from . import emotion as emotion_stages
 from .parameters import PARAMETER_TYPES, ROIS, Parameters, extract_parameters
 from .points import POINT_IDS, FeaturePoints, contour_points
 
@@ -66,6 +68,7 @@ class Analysis:
     points: FeaturePoints
     parameters: Parameters
     timings: dict[str, float]  # milliseconds per stage
+    landmarks: np.ndarray | None = None  # the landmark backend's 68 points, input pixels
 
 
 @dataclass(frozen=True)
@@ -73,16 +76,19 @@ class Classification:
     """What the SVMs made of one face's parameters, per parameter type."""
 
     au_codes: dict[str, dict[str, int]]  # {type: {roi: code}}
-    emotions: dict[str, str]  # {type: emotion}
-    scores: dict[str, dict[str, dict]]  # {type: {"roi1"|"roi2"|"emotion": {class: score}}}
+    emotions: dict[str, str]  # {type or stage: emotion}: "distances", "angles" (the thesis's stage), "fusion", "single"
+    scores: dict[str, dict[str, dict]]  # {type: {"roi1"|"roi2"|"emotion": {class: score}}, stage: {"emotion": {...}}}
+    emotion: str = ""  # the answer of the selected emotion stage
 
 
 @dataclass(frozen=True)
 class Result:
     """The recognition of one image. JSON via to_dict() / to_json().
 
-    emotion is the emotion by distance parameters, the one the thesis publishes (appendix E.2);
-    emotion_by_angles the angle parameters' answer. Points are in input-image pixels, keyed by
+    emotion is the answer of the model's emotion stage (emotion_stage): for the thesis's stage the
+    emotion by distance parameters, the one the thesis publishes (appendix E.2); emotion_by_angles
+    the angle parameters' answer; emotions every stage's answer the model can give ("distances",
+    "angles", "fusion", "single", see emrec.emotion). Points are in input-image pixels, keyed by
     MPEG-4 id; points_face in the 270x300 normalised face. face: "box" and "extended_box" are
     input-pixel boxes [x, y, w, h] (around the rotated box where the face was aligned),
     "rotation" the degrees it was turned by, "corners" the extended box's corners in the input.
@@ -102,11 +108,13 @@ class Result:
     emotion_by_angles: str
     scores: dict[str, dict[str, dict]]
     timings_ms: dict[str, float]
+    emotion_stage: str = "thesis"
+    emotions: dict[str, str] = field(default_factory=dict)
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in (
-            "source", "emotion", "emotion_by_angles", "au_codes", "face", "faces", "points", "points_face",
+            "source", "emotion", "emotion_stage", "emotions", "emotion_by_angles", "au_codes", "face", "faces", "points", "points_face",
             "wrinkles", "distances", "angles", "scores", "timings_ms")}
         d["aus"] = {kind: {roi: list(facs.code_aus(code)) for roi, code in codes.items()} for kind, codes in self.au_codes.items()}
         return d
@@ -127,7 +135,8 @@ class TrainingReport:
 
 @dataclass(frozen=True)
 class EvaluationReport:
-    """Evaluation of a model on a labelled set: one Evaluation per parameter type, plus the ROI SVMs'
+    """Evaluation of a model on a labelled set: one Evaluation per parameter type ("distances",
+    "angles") and per emotion stage beyond the thesis the model has ("fusion", "single"), plus the ROI SVMs'
     AU accuracy (section "SVM Classification")."""
 
     evaluations: dict[str, Evaluation]
@@ -162,6 +171,8 @@ class Recognizer:
     edges : EdgeOptions of the Canny step.
     adaptive_lines : place the brow/eye and nose/mouth division lines at this face's gaps
         (False: the thesis's fixed half-zone lines).
+    emotion_stage : "thesis", "fusion" or "single" (emrec.emotion): whose answer is Result.emotion;
+        default the model's choice (its metadata "emotion_stage"; "thesis" for older models).
     """
 
     def __init__(
@@ -173,7 +184,10 @@ class Recognizer:
         detector: DetectorOptions = DetectorOptions(),
         edges: EdgeOptions = EdgeOptions(),
         adaptive_lines: bool = True,
+        emotion_stage: str | None = None,
     ):
+        if emotion_stage is not None and emotion_stage not in emotion_stages.EMOTION_STAGES:
+            raise ValueError(f"emotion_stage must be one of {', '.join(emotion_stages.EMOTION_STAGES)}, not {emotion_stage!r}")
         if points is not None and points not in POINT_BACKENDS:
             raise ValueError(f"points must be one of {', '.join(POINT_BACKENDS)}, not {points!r}")
         self._emotion_cache: dict[tuple[int, int], tuple[str, dict]] = {}
@@ -191,6 +205,9 @@ class Recognizer:
             raise ModelError(f"the model was trained on {trained['points']} points; it can't classify {points} points")
         self.points = points or trained.get("points", "contour")
         self.align = bool(trained.get("align", False)) if align is None else align
+        self._stage = emotion_stage
+        if emotion_stage not in (None, "thesis") and self.model is not None and emotion_stage not in self.model.svms:
+            raise ModelError(f"the model has no {emotion_stage!r} emotion stage; train one with this emrec")
         self.detector = detector
         self.edges = edges
         self.adaptive_lines = adaptive_lines
@@ -205,15 +222,19 @@ class Recognizer:
             t = time.perf_counter()
             img, source = load(image)
             timings["read"] = _ms(t)
-            face, contours, points = self._locate_or_search(img, timings)
+            face, contours, points, landmarks = self._locate_or_search(img, timings)
             t = time.perf_counter()
             parameters = extract_parameters(points, contours.wrinkles)
+            # The canonical face for the single-phase stage: from the raw grey input, where the
+            # anchors are measured (no second resampling of the 270x300 face).
+            canonical = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
+            parameters = replace(parameters, canonical=canonical)
             timings["parameters"] = _ms(t)
             log.debug("%s: face %s (%d found), wrinkles ROI1 %d, ROI2 %d", source or "image", face.box.to_list(),
                       len(face.faces), contours.wrinkles["roi1"], contours.wrinkles["roi2"])
         except StepError as exc:
             raise exc.with_source(source) if source and not exc.source else exc
-        return Analysis(img, face, contours, points, parameters, timings)
+        return Analysis(img, face, contours, points, parameters, timings, landmarks)
 
     def _locate_or_search(self, img: np.ndarray, timings: dict):
         """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
@@ -259,7 +280,7 @@ class Recognizer:
             # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
             contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
             timings["contours"] = _ms(t)
-            return face, contours, points
+            return face, contours, points, marks
         t = time.perf_counter()
         contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
         timings["contours"] = _ms(t)
@@ -279,7 +300,7 @@ class Recognizer:
                     log.debug("alignment kept the unaligned face: %s", exc)
                 finally:
                     timings["contours"] += _ms(t)
-        return face, contours, points
+        return face, contours, points, None
 
     def _aligned(self, img: np.ndarray, face: Face, right_eye: np.ndarray, left_eye: np.ndarray) -> Face | None:
         """The face normalised again with its eyes (input pixels) level, or None if it is level."""
@@ -350,27 +371,46 @@ class Recognizer:
             self._emotion_cache[key] = (str(svm.predict(v)[0]), scores)
         return self._emotion_cache[key]
 
+    @property
+    def emotion_stage(self) -> str:
+        if self._stage is not None:
+            return self._stage
+        return self.model.metadata.get("emotion_stage", "thesis") if self.model is not None else "thesis"
+
     def _require_model(self) -> EmrecModel:
         if self.model is None:
             raise ModelError("no model: train one first (Recognizer.train or 'emrec train')")
         return self.model
 
     def classify(self, parameters: Parameters) -> Classification:
-        """AU codes per ROI and the emotion, for distance and for angle parameters."""
+        """AU codes per ROI and the emotion, for distance and for angle parameters, and the answers of
+        the emotion stages beyond the thesis the model has (emrec.emotion)."""
         model = self._require_model()
         scaled = model.metadata.get("scaled", True)
         averaged = model.metadata.get("symmetric", "separate") == "averaged"
-        au_codes, emotions, scores = {}, {}, {}
+        au_codes, emotions, scores, raw = {}, {}, {}, {}
         for kind in PARAMETER_TYPES:
             au_codes[kind], scores[kind] = {}, {}
             for roi in ROIS:
                 svm = model.svms[f"{roi}_{kind}"]
                 x = parameters.vector(kind, roi, scaled=scaled, averaged=averaged)
                 label, values = svm.predict_with_scores(x)
+                raw[f"{roi}_{kind}"] = values
                 au_codes[kind][roi] = int(label[0])
                 scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
-        return Classification(au_codes, emotions, scores)
+        inputs = {"fusion": lambda: emotion_stages.fusion_vector(raw, emotion_stages.wrinkle_states(parameters)),
+                  "single": lambda: emotion_stages.single_vector(parameters.canonical)[None, :]}
+        for stage, make_input in inputs.items():
+            if stage in model.svms and (stage != "single" or parameters.canonical is not None):
+                svm = model.svms[stage]
+                label, values = svm.predict_with_scores(make_input())
+                emotions[stage] = str(label[0])
+                scores[stage] = {"emotion": {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}}
+        key = emotion_stages.published_key(self.emotion_stage)
+        if key not in emotions:
+            raise ModelError(f"the model gives no {self.emotion_stage!r} emotion for this face")
+        return Classification(au_codes, emotions, scores, emotions[key])
 
     def recognize(self, image: ImageInput, *, steps: bool = False) -> Result:
         """Recognise the emotion of the closest face (Algorithm 2) in an image or image file.
@@ -408,10 +448,12 @@ class Recognizer:
             distances={k: round(v, 3) for k, v in a.parameters.as_dict()["distances"].items()},
             angles={k: round(v, 3) for k, v in a.parameters.as_dict()["angles"].items()},
             au_codes=c.au_codes,
-            emotion=c.emotions["distances"],
+            emotion=c.emotion,
             emotion_by_angles=c.emotions["angles"],
             scores=c.scores,
             timings_ms=timings,
+            emotion_stage=self.emotion_stage,
+            emotions=dict(c.emotions),
             steps=step_imgs,
         )
 
@@ -443,8 +485,11 @@ class Recognizer:
         n_jobs: int | None = None,
         progress: Callable[[Iterable], Iterable] | None = None,
         features: dict[str, Parameters] | None = None,
+        stages: Iterable[str] = ("fusion", "single"),
+        emotion_stage: str = "thesis",
     ) -> TrainingReport:
-        """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3).
+        """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3), and the
+        emotion stages beyond the thesis (emrec.emotion).
 
         grouped : person-grouped cross-validation folds (needs the person of every image).
         scaled : divide distances by 250 and angles by 360 (6.2.4, "Parameter Scaling").
@@ -453,9 +498,17 @@ class Recognizer:
         fixed_parameters : skip the grid search: True uses the thesis's Table 6.5 values, a dict
             {svm name: (C, gamma)} the given ones (SVMs it doesn't name are searched).
         features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
+        stages : the emotion stages to train beside the thesis's ("fusion", "single").
+        emotion_stage : the stage whose answer is the model's Result.emotion.
         Images where a step fails are left out of training and listed in the report.
         """
         t0 = time.perf_counter()
+        stages_wanted = tuple(stages)
+        for name in stages_wanted + (emotion_stage,):
+            if name not in emotion_stages.EMOTION_STAGES:
+                raise ValueError(f"unknown emotion stage {name!r}; one of {', '.join(emotion_stages.EMOTION_STAGES)}")
+        if emotion_stage != "thesis" and emotion_stage not in stages_wanted:
+            raise ValueError(f"emotion_stage {emotion_stage!r} is not among the trained stages {stages_wanted}")
         if symmetric not in ("separate", "averaged"):
             raise ValueError(f"symmetric must be 'separate' or 'averaged', not {symmetric!r}")
         averaged = symmetric == "averaged"
@@ -494,6 +547,10 @@ class Recognizer:
         # Its table has seven rows per emotion with the extra combinations (one without), so at
         # most seven folds; that is the table's size, not a small training set worth a warning.
         svms["emotion"] = self._fit("emotion", X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
+        if "fusion" in stages_wanted:
+            svms["fusion"] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
+        if "single" in stages_wanted:
+            svms["single"] = emotion_stages.train_single([p.canonical for _, p in rows], emotions)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,
@@ -502,6 +559,7 @@ class Recognizer:
             "symmetric": symmetric,
             "extra_combinations": extra_combinations,
             "adaptive_lines": self.adaptive_lines,
+            "emotion_stage": emotion_stage,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},
@@ -511,6 +569,22 @@ class Recognizer:
         return TrainingReport(len(rows), len(failures), failures,
                               [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
                               {n: s.info() for n, s in svms.items()}, round(time.perf_counter() - t0, 3))
+
+    @staticmethod
+    def _fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged) -> TrainedSVM:
+        """The fusion stage on each ROI SVM's scores for faces it was not trained on."""
+        held_out = {}
+        for name in emotion_stages.FUSED_SVMS:
+            roi, kind = name.split("_")
+            codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
+            X = np.vstack([p.vector(kind, roi, scaled=scaled, averaged=averaged) for _, p in rows])
+            y = np.array([codes[e] for e in emotions])
+            try:
+                held_out[name] = emotion_stages.held_out_scores(svms[name], X, y, groups, seed)
+            except ValueError:  # a person-grouped fold without some class: plain stratified folds
+                held_out[name] = emotion_stages.held_out_scores(svms[name], X, y, None, seed)
+        wrinkles = np.vstack([emotion_stages.wrinkle_states(p) for _, p in rows])
+        return emotion_stages.train_fusion(emotion_stages.fusion_vector(held_out, wrinkles), emotions)
 
     @staticmethod
     def _fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters) -> TrainedSVM:
@@ -542,7 +616,9 @@ class Recognizer:
         samples = list(dataset.samples)
         todo = [s for s in samples if not features or s.path not in features]
         extracted = dict(self.extract_all(todo, progress))
-        truth, predicted = [], {k: [] for k in PARAMETER_TYPES}
+        model = self._require_model()
+        answers = PARAMETER_TYPES + tuple(s for s in ("fusion", "single") if s in model.svms)
+        truth, predicted = [], {k: [] for k in answers}
         roi_hits = {k: {r: 0 for r in ROIS} for k in PARAMETER_TYPES}
         failures = []
         for s in samples:
@@ -550,16 +626,17 @@ class Recognizer:
             truth.append(s.emotion)
             if isinstance(p, StepError):
                 failures.append(p.to_dict())
-                for k in PARAMETER_TYPES:
+                for k in answers:
                     predicted[k].append(FAILED)
                 continue
             c = self.classify(p)
+            for k in answers:
+                predicted[k].append(c.emotions.get(k, FAILED))
             for k in PARAMETER_TYPES:
-                predicted[k].append(c.emotions[k])
                 roi_hits[k]["roi1"] += c.au_codes[k]["roi1"] == facs.ROI1_CODES[s.emotion]
                 roi_hits[k]["roi2"] += c.au_codes[k]["roi2"] == facs.ROI2_CODES[s.emotion]
         n = len(samples)
-        evaluations = {k: evaluate(truth, predicted[k]) for k in PARAMETER_TYPES}
+        evaluations = {k: evaluate(truth, predicted[k]) for k in answers}
         roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in PARAMETER_TYPES}
         return EvaluationReport(evaluations, roi_accuracy, failures,
                                 [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],

@@ -89,7 +89,8 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     report = rec.train(train, grouped=True, folds=5)
     assert report.n_images + report.n_failed == len(train)
     assert report.n_failed < 0.10 * len(train)  # no face, or feature points refused as implausible
-    assert set(report.svms) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"}
+    assert set(report.svms) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion",
+                                "fusion", "single"}
     path = rec.model.save(tmp_path / "model.json")
     evaluation = Recognizer(path).evaluate(test)
     ev = evaluation.evaluations["distances"]
@@ -98,3 +99,33 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     assert ev.accuracy > majority + 0.05, "better than always answering the largest class"
     assert evaluation.roi_accuracy["distances"]["roi2"] > majority
     assert ev.matrix.sum() == len(test)
+    # The stages beyond the thesis, on the same split: both ahead of the thesis's.
+    assert set(evaluation.evaluations) == {"distances", "angles", "fusion", "single"}
+    assert evaluation.evaluations["fusion"].accuracy > ev.accuracy
+    assert evaluation.evaluations["single"].accuracy > ev.accuracy + 0.1
+
+
+def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
+    """The single-phase stage on the canonical face: well past the thesis's stage on strangers."""
+    ds = load_dataset(taiwanese)
+    train_idx, test_idx = person_split(ds, 0.55, seed=1)
+    rec = Recognizer(model=None, points="landmarks", align=True)
+    rec.train(ds.subset(train_idx), grouped=True, folds=5, emotion_stage="single")
+    path = rec.model.save(tmp_path / "model.json")
+    trained = Recognizer(path)
+    assert trained.emotion_stage == "single"
+    report = trained.evaluate(ds.subset(test_idx))
+    acc = {k: e.accuracy for k, e in report.evaluations.items()}
+    assert acc["single"] > 0.55 and acc["single"] > acc["distances"] + 0.1, acc
+    r = trained.recognize(FIXTURES / "london_002_happy.jpg")
+    assert r.emotion == r.emotions["single"] and r.emotion_stage == "single"
+    assert set(r.emotions) == {"distances", "angles", "fusion", "single"}
+    assert max(r.scores["single"]["emotion"], key=r.scores["single"]["emotion"].get) == r.emotion
+    # Any stage can be asked for; the thesis's one publishes the emotion by distances.
+    thesis = Recognizer(path, emotion_stage="thesis").recognize(FIXTURES / "london_002_happy.jpg")
+    assert thesis.emotion == r.emotions["distances"]
+
+
+def test_emotion_stage_names_are_checked(tmp_path):
+    with pytest.raises(ValueError, match="emotion_stage"):
+        Recognizer(emotion_stage="magic")

@@ -1,0 +1,126 @@
+"""The canonical face: the face warped so that its eye centres and nose base sit at fixed spots.
+
+Not in the thesis; the input of the emotion stages beyond it (emrec.emotion). The thesis's
+270x300 normalisation stretches the Haar box, so a face's proportions in it depend on the box and
+on how the image was made: the taiwanese images are squeezed vertically (their vertical
+distances, in eye distances, are ~0.75 of the frl_london faces'), and a classifier trained on them
+reads every London face as surprised. Three anchors (both eye centres and the nose base, rigid
+parts that expressions hardly move) fix an affine map that undoes roll, scale and such a squeeze,
+so that what is left in the points and the texture is the expression.
+
+Works with the 19 MPEG-4 points of either backend; the landmark backend adds its 68 points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .points import POINT_IDS
+
+#: Side of the canonical face image, pixels.
+CANONICAL_SIZE = 128
+#: Where the anchors go, as shares of the side: the eye centres 0.36 sides apart, and the nose base
+#: 0.70 eye distances below them (the median of the 102 frl_london neutral faces, whose images keep
+#: their true proportions), which leaves room for the chin.
+CANONICAL_ANCHORS = np.array([[0.32, 0.28], [0.68, 0.28], [0.50, 0.28 + 0.70 * 0.36]]) * CANONICAL_SIZE
+#: Inter-ocular distance in the canonical face, pixels (the unit of the shape features).
+CANONICAL_IOD = 0.36 * CANONICAL_SIZE
+#: HOG of the canonical face: 8x8-pixel cells, 2x2-cell blocks, 9 orientations (Dalal and Triggs).
+HOG = dict(win_size=(CANONICAL_SIZE, CANONICAL_SIZE), block_size=(16, 16), block_stride=(8, 8), cell_size=(8, 8), nbins=9)
+
+#: MPEG-4 points and their mirror images (a face flipped left to right), for training on mirrored
+#: faces: an expression of the right half is the same expression of the left half.
+MPEG4_MIRROR = {"4.1": "4.2", "4.3": "4.4", "4.5": "4.6", "3.1": "3.2", "3.3": "3.4", "3.7": "3.12", "3.8": "3.11",
+                "8.3": "8.4", "8.1": "8.1", "8.2": "8.2", "9.15": "9.15"}
+MPEG4_MIRROR.update({v: k for k, v in MPEG4_MIRROR.items()})
+#: The same for dlib's 68 iBUG points.
+IBUG_MIRROR = np.array(
+    list(range(16, -1, -1)) + list(range(26, 16, -1)) + [27, 28, 29, 30] + [35, 34, 33, 32, 31]
+    + [45, 44, 43, 42, 47, 46, 39, 38, 37, 36, 41, 40]
+    + [54, 53, 52, 51, 50, 49, 48, 59, 58, 57, 56, 55, 64, 63, 62, 61, 60, 67, 66, 65]
+)
+_MPEG4_MIRROR_INDEX = np.array([POINT_IDS.index(MPEG4_MIRROR[p]) for p in POINT_IDS])
+
+_hog = None
+
+
+@dataclass(frozen=True)
+class CanonicalFace:
+    """image: CANONICAL_SIZE square, equalised grey uint8. points: (N, 2) canonical pixels (the 19
+    MPEG-4 points in POINT_IDS order, or the 68 iBUG landmarks). transform: 2x3 input -> canonical."""
+
+    image: np.ndarray
+    points: np.ndarray
+    transform: np.ndarray
+
+    def mirrored(self) -> "CanonicalFace":
+        """The face flipped left to right, its points renumbered to their mirror images."""
+        pts = self.points.copy()
+        pts[:, 0] = CANONICAL_SIZE - 1 - pts[:, 0]
+        order = IBUG_MIRROR if len(pts) == 68 else _MPEG4_MIRROR_INDEX
+        return CanonicalFace(np.ascontiguousarray(self.image[:, ::-1]), pts[order], self.transform)
+
+
+def anchors(mpeg4: np.ndarray) -> np.ndarray:
+    """(3, 2): the right and left eye centres (mean of each eye's corners and lid middles) and the
+    nose base 9.15, from the 19 MPEG-4 points (POINT_IDS order, any pixel frame)."""
+    i = {p: k for k, p in enumerate(POINT_IDS)}
+    right = mpeg4[[i["3.12"], i["3.8"], i["3.2"], i["3.4"]]].mean(axis=0)
+    left = mpeg4[[i["3.11"], i["3.7"], i["3.1"], i["3.3"]]].mean(axis=0)
+    return np.vstack([right, left, mpeg4[i["9.15"]]])
+
+
+def canonical_face(grey: np.ndarray, mpeg4: np.ndarray, points: np.ndarray | None = None) -> CanonicalFace:
+    """Warp the face of a grey input image (uint8) to the canonical face.
+
+    mpeg4 : the 19 MPEG-4 points in input pixels (POINT_IDS order), which give the anchors.
+    points : the points to carry into the canonical face (default: mpeg4; the 68 landmarks where
+        there are). A face much larger than the canonical one is first shrunk by area averaging
+        around it, so that the warp doesn't alias (a 1350 px photo's face is ~5x the size).
+    """
+    src = anchors(np.asarray(mpeg4, np.float64))
+    pts = np.asarray(mpeg4 if points is None else points, np.float64)
+    iod = float(np.hypot(*(src[1] - src[0])))
+    scale = CANONICAL_IOD / max(iod, 1e-6)
+    offset = np.zeros(2)
+    if scale < 0.7:
+        # The input area the canonical square comes from, with a margin; shrunk to ~1.2x the
+        # canonical scale (the warp does the rest).
+        centre = src[:2].mean(axis=0)
+        half = 1.6 * CANONICAL_SIZE / scale
+        x0, y0 = np.maximum(np.floor(centre - half), 0).astype(int)
+        x1, y1 = np.minimum(np.ceil(centre + half), (grey.shape[1], grey.shape[0])).astype(int)
+        shrink = 1.2 * scale
+        grey = cv2.resize(grey[y0:y1, x0:x1], None, fx=shrink, fy=shrink, interpolation=cv2.INTER_AREA)
+        offset = np.array([x0, y0], np.float64)
+        src = (src - offset) * shrink
+        to_local = np.array([[shrink, 0, -x0 * shrink], [0, shrink, -y0 * shrink]])
+    else:
+        to_local = np.array([[1.0, 0, 0], [0, 1.0, 0]])
+    warp = cv2.getAffineTransform(src.astype(np.float32), CANONICAL_ANCHORS.astype(np.float32))
+    image = cv2.warpAffine(np.ascontiguousarray(grey), warp, (CANONICAL_SIZE, CANONICAL_SIZE), flags=cv2.INTER_LINEAR,
+                           borderMode=cv2.BORDER_REPLICATE)
+    # Equalised in the canonical face itself: lighting and background of the whole image don't count.
+    image = cv2.equalizeHist(image)
+    transform = np.vstack([warp, [0, 0, 1]]) @ np.vstack([to_local, [0, 0, 1]])
+    transform = transform[:2]
+    return CanonicalFace(image, pts @ transform[:, :2].T + transform[:, 2], transform)
+
+
+def shape_vector(face: CanonicalFace) -> np.ndarray:
+    """The points in eye distances from their centre of gravity: invariant to where the face was
+    and how large, and (by the anchors) to its proportions. Flattened x0, y0, x1, ..."""
+    p = face.points / CANONICAL_IOD
+    return (p - p.mean(axis=0)).ravel()
+
+
+def texture_vector(face: CanonicalFace) -> np.ndarray:
+    """HOG of the canonical face (8,100 values): the wrinkles, furrows and teeth the points miss."""
+    global _hog
+    if _hog is None:
+        h = HOG
+        _hog = cv2.HOGDescriptor(h["win_size"], h["block_size"], h["block_stride"], h["cell_size"], h["nbins"])
+    return _hog.compute(face.image).ravel().astype(np.float64)

@@ -1,0 +1,105 @@
+"""Emotion stages: the thesis's third SVM, and two beside it.
+
+- "thesis" (section 5.2.3): the ROI SVMs' AU codes, zero-padded into the AU vector of equation 5.4,
+  go to the third SVM. With the extra ROI1 x ROI2 combinations it follows ROI2's answer alone
+  (6.2.4); this is facs.py and Recognizer.classify.
+- "fusion": a classifier on the per-class scores of all four ROI SVMs (both ROIs, both parameter
+  types) and the two wrinkle states, trained on scores the ROI SVMs gave to faces they were not
+  trained on (held-out folds), so that it learns how far each SVM can be trusted on strangers.
+- "single": one classifier on the face directly (the single-phase systems of section 3.4): the
+  canonical face's points and its HOG (emrec.canonical), trained on the faces and their mirror
+  images.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from sklearn.base import clone
+from sklearn.linear_model import LogisticRegression
+from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold, cross_val_predict
+from sklearn.pipeline import Pipeline
+from sklearn.preprocessing import StandardScaler
+from sklearn.svm import LinearSVC
+
+from .canonical import CanonicalFace, shape_vector, texture_vector
+from .classifier import TrainedSVM
+from .parameters import PARAMETER_TYPES, ROIS, Parameters
+
+EMOTION_STAGES = ("thesis", "fusion", "single")
+#: The ROI SVMs whose scores the fusion stage reads, in this order.
+FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
+#: The single-phase classifier's C: chosen on taiwanese person-independent 55/45 splits (seeds 0-2)
+#: among 0.03, 0.1, 0.3 (the three within 0.5 points; the smallest of the best two). Fixed, because
+#: a search of a linear SVM on 8,000 features per training costs minutes.
+SINGLE_C = 0.1
+#: The fusion classifier's C (multinomial logistic regression on 30 inputs; not sensitive).
+FUSION_C = 1.0
+#: Folds of the held-out ROI scores the fusion stage trains on.
+FUSION_FOLDS = 5
+
+
+def published_key(stage: str) -> str:
+    """The key of a stage's answer in Classification.emotions: the thesis publishes the emotion by
+    distances (appendix E.2)."""
+    return "distances" if stage == "thesis" else stage
+
+
+def fusion_vector(roi_scores: dict[str, np.ndarray], wrinkles: np.ndarray) -> np.ndarray:
+    """The fusion stage's input: (n, 4 x 7 + 2) from {svm name: (n, 7) scores} and (n, 2) wrinkles."""
+    return np.hstack([np.atleast_2d(roi_scores[n]) for n in FUSED_SVMS] + [np.atleast_2d(wrinkles)])
+
+
+def wrinkle_states(parameters: Parameters) -> np.ndarray:
+    """(2,) the ROI1 and ROI2 wrinkle states (0/1), the last entry of every parameter vector."""
+    return np.array([parameters.values["distances"][roi][-1] for roi in ROIS], dtype=np.float64)
+
+
+def single_vector(face: CanonicalFace) -> np.ndarray:
+    """The single-phase classifier's input: shape then texture (see canonical.py)."""
+    return np.concatenate([shape_vector(face), texture_vector(face)])
+
+
+def _block_scaler(X: np.ndarray, blocks: list[int]) -> StandardScaler:
+    """A StandardScaler that also gives each block of features the same total weight: each of a
+    block's features is divided by sqrt(block size), so 8,100 HOG values don't drown 136 shape values."""
+    scaler = StandardScaler().fit(X)
+    weights = np.concatenate([np.full(n, np.sqrt(n)) for n in blocks])
+    scaler.scale_ = scaler.scale_ * weights
+    return scaler
+
+
+def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True) -> TrainedSVM:
+    """The single-phase classifier: block-scaled features, a linear SVM with balanced class weights
+    (neutral is the rarest class of the taiwanese set, 6%, and the commonest face a robot sees)."""
+    X = np.vstack([single_vector(f) for f in faces])
+    yy = np.asarray(y)
+    if mirrored:
+        X = np.vstack([X, np.vstack([single_vector(f.mirrored()) for f in faces])])
+        yy = np.concatenate([yy, yy])
+    blocks = [len(shape_vector(faces[0])), len(X[0]) - len(shape_vector(faces[0]))]
+    scaler = _block_scaler(X, blocks)
+    svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000)
+    svm.fit(scaler.transform(X), yy)
+    how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")
+    return TrainedSVM(Pipeline([("scale", scaler), ("svm", svm)]), SINGLE_C, 0.0, how, None)
+
+
+def held_out_scores(svm: TrainedSVM, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, seed: int) -> np.ndarray:
+    """Each row's scores by a copy of `svm` (same C and gamma) trained without the row's fold
+    (person-grouped folds where the persons are known)."""
+    _, counts = np.unique(y, return_counts=True)
+    k = max(2, min(FUSION_FOLDS, int(counts.min())))
+    if groups is not None and len(np.unique(groups)) >= k:
+        cv = StratifiedGroupKFold(n_splits=k, shuffle=True, random_state=seed)
+    else:
+        cv = StratifiedKFold(n_splits=k, shuffle=True, random_state=seed)
+        groups = None
+    return cross_val_predict(clone(svm.svc), X, y, groups=groups, cv=cv, method="decision_function")
+
+
+def train_fusion(Z: np.ndarray, emotions: np.ndarray) -> TrainedSVM:
+    """The fusion classifier on held-out ROI scores and wrinkle states."""
+    model = Pipeline([("scale", StandardScaler()),
+                      ("fuse", LogisticRegression(C=FUSION_C, class_weight="balanced", max_iter=5000))])
+    model.fit(Z, emotions)
+    return TrainedSVM(model, FUSION_C, 0.0, f"fixed C, multinomial logistic regression on {FUSION_FOLDS}-fold held-out ROI scores", None)

@@ -1,0 +1,96 @@
+"""The canonical face (emrec.canonical): anchors where they belong, invariance to squeeze and size."""
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec import Recognizer
+from emrec.canonical import (
+    CANONICAL_ANCHORS,
+    CANONICAL_SIZE,
+    anchors,
+    canonical_face,
+    shape_vector,
+    texture_vector,
+)
+from emrec.imageio import read_image
+from emrec.points import POINT_IDS
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def landmarks():
+    return Recognizer(model=None, points="landmarks", align=True)
+
+
+def _canonical(rec, image):
+    a = rec.analyse(image)
+    return a.parameters.canonical, a
+
+
+def test_anchors_land_on_their_canonical_spots(landmarks):
+    face, a = _canonical(landmarks, FIXTURES / "london_001_neutral.jpg")
+    assert face.image.shape == (CANONICAL_SIZE, CANONICAL_SIZE) and face.image.dtype == np.uint8
+    assert face.points.shape == (68, 2)  # the landmark backend carries all 68 points
+    mpeg4 = a.face.to_input(a.points.as_array())
+    mapped = anchors(mpeg4) @ face.transform[:, :2].T + face.transform[:, 2]
+    np.testing.assert_allclose(mapped, CANONICAL_ANCHORS, atol=0.5)
+
+
+def test_a_squeezed_image_gives_the_same_shape(landmarks):
+    """The taiwanese images are squeezed vertically; the canonical face undoes that."""
+    img = read_image(FIXTURES / "london_002_happy.jpg")
+    squeezed = cv2.resize(img, (img.shape[1], int(img.shape[0] * 0.75)), interpolation=cv2.INTER_AREA)
+    a, _ = _canonical(landmarks, img)
+    b, _ = _canonical(landmarks, squeezed)
+    plain = np.abs(shape_vector(a) - shape_vector(b)).mean()
+    assert plain < 0.03, "in eye distances: a few hundredths, the landmarks' own jitter"
+    # Without the canonical face, the 270x300 face's proportions change with the squeeze.
+    ha, hb = _canonical(landmarks, img)[1].points, _canonical(landmarks, squeezed)[1].points
+    eye_mouth = lambda p: p["8.1"][1] - (p["3.2"][1] + p["3.1"][1]) / 2  # noqa: E731
+    width = lambda p: p["3.7"][0] - p["3.12"][0]  # noqa: E731
+    assert abs(eye_mouth(ha) / width(ha) - eye_mouth(hb) / width(hb)) > 0.05
+
+
+def test_a_larger_image_gives_the_same_canonical_face(landmarks):
+    img = read_image(FIXTURES / "london_003_neutral.jpg")
+    small = cv2.resize(img, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+    a, _ = _canonical(landmarks, img)
+    b, _ = _canonical(landmarks, small)
+    assert np.abs(a.points - b.points).mean() < 1.5  # canonical pixels
+    corr = np.corrcoef(texture_vector(a), texture_vector(b))[0, 1]
+    assert corr > 0.85, "the same texture from either size (the large one is shrunk without aliasing)"
+
+
+def test_mirroring_swaps_sides(landmarks):
+    face, _ = _canonical(landmarks, FIXTURES / "london_002_happy.jpg")
+    m = face.mirrored()
+    np.testing.assert_array_equal(m.image, face.image[:, ::-1])
+    # The person's right mouth corner (iBUG 48) of the mirror is the left one (54) flipped.
+    assert m.points[48][0] == pytest.approx(CANONICAL_SIZE - 1 - face.points[54][0])
+    assert m.points[48][1] == pytest.approx(face.points[54][1])
+    back = m.mirrored()
+    np.testing.assert_allclose(back.points, face.points)
+
+
+def test_contour_points_give_a_canonical_face_too():
+    a = Recognizer(model=None, points="contour").analyse(FIXTURES / "london_001_neutral.jpg")
+    face = a.parameters.canonical
+    assert face.points.shape == (len(POINT_IDS), 2)
+    m = face.mirrored()
+    i = POINT_IDS.index
+    assert m.points[i("3.12")][0] == pytest.approx(CANONICAL_SIZE - 1 - face.points[i("3.7")][0])
+
+
+def test_canonical_face_of_given_points():
+    img = read_image(FIXTURES / "london_001_neutral.jpg")
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    rec = Recognizer(model=None, points="landmarks")
+    a = rec.analyse(img)
+    mpeg4 = a.face.to_input(a.points.as_array())
+    face = canonical_face(grey, mpeg4)
+    assert face.points.shape == (19, 2)
+    np.testing.assert_allclose(anchors(face.points), CANONICAL_ANCHORS, atol=0.5)
