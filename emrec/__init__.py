@@ -8,14 +8,14 @@
 
 from .errors import DatasetError, EmrecError, ModelError, StepError
 from .facs import EMOTIONS
-from .recognizer import Analysis, EvaluationReport, Recognizer, Result, TrainingReport
+from .recognizer import Analysis, EvaluationReport, FaceResult, Recognizer, Result, TrainingReport
 from .datasets import Dataset, Sample, load_dataset
 from .model import EmrecModel
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "Recognizer", "Result", "Analysis", "TrainingReport", "EvaluationReport", "EmrecModel",
+    "Recognizer", "Result", "FaceResult", "Analysis", "TrainingReport", "EvaluationReport", "EmrecModel",
     "Dataset", "Sample", "load_dataset", "EMOTIONS",
     "EmrecError", "StepError", "ModelError", "DatasetError", "__version__",
 ]

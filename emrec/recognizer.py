@@ -18,7 +18,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import facs
-from .acquisition import Box, DetectorOptions, Face, acquire_face
+from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
 from .contours import ContourResult, EdgeOptions, detect_contours
@@ -66,6 +66,9 @@ class Analysis:
     points: FeaturePoints
     parameters: Parameters
     timings: dict[str, float]  # milliseconds per stage
+    #: The face acquisition as the detector left it, before the alignment: every face's box in
+    #: its frame (detection.faces, largest first), for recognising the other faces.
+    detection: Face | None = field(default=None, repr=False, compare=False)
 
 
 @dataclass(frozen=True)
@@ -77,21 +80,72 @@ class Classification:
     scores: dict[str, dict[str, dict]]  # {type: {"roi1"|"roi2"|"emotion": {class: score}}}
 
 
+#: The fields of a face's recognition, in a Result and in each of its faces (and their JSON order).
+FACE_FIELDS = ("emotion", "emotion_by_angles", "au_codes", "face", "points", "points_face", "wrinkles",
+               "distances", "angles", "scores")
+
+
+@dataclass(frozen=True)
+class FaceResult:
+    """The recognition of one face of an image: the fields of Result, for this face.
+
+    error : None, or the StepError (as a dict: step, reason, file) that stopped this face, e.g.
+        a face too small for the normalisation or without a mouth; its other fields but face
+        are None then. face is known in every case (where the detector found it).
+    """
+
+    face: dict
+    points: dict[str, list[float]] | None = None
+    points_face: dict[str, list[float]] | None = None
+    wrinkles: dict[str, int] | None = None
+    distances: dict[str, float] | None = None
+    angles: dict[str, float] | None = None
+    au_codes: dict[str, dict[str, int]] | None = None
+    emotion: str | None = None
+    emotion_by_angles: str | None = None
+    scores: dict[str, dict[str, dict]] | None = None
+    error: dict | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.error is None
+
+    def to_dict(self) -> dict:
+        d = {k: getattr(self, k) for k in FACE_FIELDS}
+        d["aus"] = None if self.au_codes is None else _aus(self.au_codes)
+        d["error"] = self.error
+        return d
+
+
+def _aus(au_codes: dict[str, dict[str, int]]) -> dict[str, dict[str, list[int]]]:
+    return {kind: {roi: list(facs.code_aus(code)) for roi, code in codes.items()} for kind, codes in au_codes.items()}
+
+
 @dataclass(frozen=True)
 class Result:
     """The recognition of one image. JSON via to_dict() / to_json().
 
-    emotion is the emotion by distance parameters, the one the thesis publishes (appendix E.2);
-    emotion_by_angles the angle parameters' answer. Points are in input-image pixels, keyed by
-    MPEG-4 id; points_face in the 270x300 normalised face. face: "box" and "extended_box" are
-    input-pixel boxes [x, y, w, h] (around the rotated box where the face was aligned),
-    "rotation" the degrees it was turned by, "corners" the extended box's corners in the input.
-    faces: every detected face's box, largest first.
+    The top-level fields are the closest face's (Algorithm 2: the largest), the thesis's one
+    face per image. emotion is the emotion by distance parameters, the one the thesis publishes
+    (appendix E.2); emotion_by_angles the angle parameters' answer. Points are in input-image
+    pixels, keyed by MPEG-4 id; points_face in the 270x300 normalised face. face: "box" and
+    "extended_box" are input-pixel boxes [x, y, w, h] (around the rotated box where the face was
+    aligned), "rotation" the degrees it was turned by, "corners" the extended box's corners in
+    the input.
+
+    faces : every face recognised, a FaceResult each, largest (closest) first; faces[0] is the
+        closest face, the same as the top-level fields. A face after the first whose step failed
+        is there with its error, never raised (the closest face's failure is raised, as before).
+        In JSON a list of dicts with the top-level keys of a face plus "error" (null on success).
+        (It used to be the list of boxes only; a face's box is now faces[i]["face"]["box"].)
+    faces_found : how many faces the detector found (more than len(faces) where recognize was
+        given max_faces).
+    timings_ms : the image's, every face's stages summed into the same stages.
     """
 
     source: str | None
     face: dict
-    faces: list[list[int]]
+    faces: list[FaceResult]
     points: dict[str, list[float]]
     points_face: dict[str, list[float]]
     wrinkles: dict[str, int]
@@ -102,13 +156,15 @@ class Result:
     emotion_by_angles: str
     scores: dict[str, dict[str, dict]]
     timings_ms: dict[str, float]
+    faces_found: int = 1
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
-        d = {k: getattr(self, k) for k in (
-            "source", "emotion", "emotion_by_angles", "au_codes", "face", "faces", "points", "points_face",
-            "wrinkles", "distances", "angles", "scores", "timings_ms")}
-        d["aus"] = {kind: {roi: list(facs.code_aus(code)) for roi, code in codes.items()} for kind, codes in self.au_codes.items()}
+        d = {"source": self.source, **{k: getattr(self, k) for k in FACE_FIELDS}}
+        d["faces"] = [f.to_dict() for f in self.faces]
+        d["faces_found"] = self.faces_found
+        d["timings_ms"] = self.timings_ms
+        d["aus"] = _aus(self.au_codes)
         return d
 
     def to_json(self, **kwargs) -> str:
@@ -149,6 +205,21 @@ class EvaluationReport:
 
 def _ms(t0: float) -> float:
     return round((time.perf_counter() - t0) * 1000.0, 3)
+
+
+def _add_timings(total: dict[str, float], part: dict[str, float]) -> None:
+    """Add a face's stage times to the image's (the stages of every face, summed)."""
+    for stage, ms in part.items():
+        total[stage] = round(total.get(stage, 0.0) + ms, 3)
+
+
+def _face_dict(face: Face, box: Box | None = None) -> dict:
+    """Result.face of a box of face's frame (default: the face's own box), in input pixels."""
+    extended = face.extended_box if box is None else extend_to_chin(box)
+    box = box or face.box
+    return {"box": face.input_box(box).to_list(), "extended_box": face.input_box(extended).to_list(),
+            "rotation": round(face.rotation, 2),
+            "corners": [[round(float(x), 1), round(float(y), 1)] for x, y in face.box_corners(extended)]}
 
 
 class Recognizer:
@@ -198,22 +269,46 @@ class Recognizer:
     # --- feature extraction (sections 5.2.1, 5.2.2) ---------------------------------------------
 
     def analyse(self, image: ImageInput) -> Analysis:
-        """Run the pipeline up to the parameters. Raises StepError naming the step (and file)."""
+        """Run the pipeline up to the parameters, on the closest face (Algorithm 2).
+
+        Raises StepError naming the step (and file).
+        """
         source = a_source(image)
         try:
             timings: dict[str, float] = {}
             t = time.perf_counter()
             img, source = load(image)
             timings["read"] = _ms(t)
-            face, contours, points = self._locate_or_search(img, timings)
-            t = time.perf_counter()
-            parameters = extract_parameters(points, contours.wrinkles)
-            timings["parameters"] = _ms(t)
+            face, contours, points, detection = self._locate_or_search(img, timings)
+            parameters = self._parameters(points, contours, timings)
             log.debug("%s: face %s (%d found), wrinkles ROI1 %d, ROI2 %d", source or "image", face.box.to_list(),
-                      len(face.faces), contours.wrinkles["roi1"], contours.wrinkles["roi2"])
+                      len(detection.faces), contours.wrinkles["roi1"], contours.wrinkles["roi2"])
         except StepError as exc:
             raise exc.with_source(source) if source and not exc.source else exc
-        return Analysis(img, face, contours, points, parameters, timings)
+        return Analysis(img, face, contours, points, parameters, timings, detection)
+
+    def analyse_other(self, first: Analysis, box: Box) -> Analysis:
+        """The pipeline up to the parameters on another face of the image `first` analysed: `box`,
+        one of first.detection.faces (frame pixels). No detection is run again; a face of a
+        rotated frame (the search of _locate_or_search) is turned as that frame was.
+        Raises StepError (without the file).
+        """
+        timings: dict[str, float] = {}
+        t = time.perf_counter()
+        detection = first.detection
+        face = self._acquire_turned(first.image, detection, box, detection.rotation)
+        face = replace(face, detected=detection.detected)
+        timings["face_acquisition"] = _ms(t)
+        face, contours, points = self._features(first.image, face, timings)
+        parameters = self._parameters(points, contours, timings)
+        return Analysis(first.image, face, contours, points, parameters, timings, detection)
+
+    @staticmethod
+    def _parameters(points: FeaturePoints, contours: ContourResult, timings: dict) -> Parameters:
+        t = time.perf_counter()
+        parameters = extract_parameters(points, contours.wrinkles)
+        timings["parameters"] = _ms(t)
+        return parameters
 
     def _locate_or_search(self, img: np.ndarray, timings: dict):
         """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
@@ -232,8 +327,15 @@ class Recognizer:
             raise
 
     def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0):
-        """Face acquisition, contours and the feature points of the selected backend, with the
-        rotation alignment (section 7.3) when it is on.
+        """Face acquisition, then _features: (face, contours, points, the detection's Face)."""
+        t = time.perf_counter()
+        detection = acquire_face(img, self.detector, rotation=rotation)
+        timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
+        return (*self._features(img, detection, timings), detection)
+
+    def _features(self, img: np.ndarray, face: Face, timings: dict):
+        """Contours and the feature points of the selected backend on an acquired face, with the
+        rotation alignment (section 7.3) when it is on: (face, contours, points).
 
         Alignment: the eye line of the first points gives the tilt; the input is rotated about the
         face's centre by it (the box stays where it was, so no second detection) and the face
@@ -241,9 +343,6 @@ class Recognizer:
         the contour step runs on the aligned face. A second contour pass that fails (its first
         eye line was wrong) keeps the first pass.
         """
-        t = time.perf_counter()
-        face = acquire_face(img, self.detector, rotation=rotation)
-        timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
         if self.points == "landmarks":
             t = time.perf_counter()
             marks = face.to_input(face.to_face(detect_landmarks(face.frame, face.box)))
@@ -287,12 +386,18 @@ class Recognizer:
         angle = float(np.degrees(np.arctan2(d[1], d[0])))
         if abs(angle) < ALIGN_MIN_DEGREES:
             return None
-        centre = face.box_corners(face.box).mean(axis=0)
-        b = face.box
-        box = Box(int(round(centre[0] - b.w / 2)), int(round(centre[1] - b.h / 2)), b.w, b.h)
-        aligned = acquire_face(img, self.detector, rotation=angle, centre=(float(centre[0]), float(centre[1])), box=box,
-                               greys=face.input_greys)
-        return replace(aligned, detected=face.detected)
+        return replace(self._acquire_turned(img, face, face.box, angle), detected=face.detected)
+
+    def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float) -> Face:
+        """The face of `box` (pixels of frame_face's frame) normalised from the input turned by
+        `rotation` degrees about the box's centre; no detection. Turning about the box's centre
+        leaves it there, so the box keeps its size and is centred on the same input pixel."""
+        if not rotation:
+            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys)
+        centre = frame_face.box_corners(box).mean(axis=0)
+        turned = Box(int(round(centre[0] - box.w / 2)), int(round(centre[1] - box.h / 2)), box.w, box.h)
+        return acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
+                            box=turned, greys=frame_face.input_greys)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.
@@ -372,36 +477,73 @@ class Recognizer:
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         return Classification(au_codes, emotions, scores)
 
-    def recognize(self, image: ImageInput, *, steps: bool = False) -> Result:
-        """Recognise the emotion of the closest face (Algorithm 2) in an image or image file.
+    def recognize(self, image: ImageInput, *, steps: bool = False, max_faces: int | None = None) -> Result:
+        """Recognise the emotion of every face in an image or image file, the closest first.
 
-        Raises StepError naming the failed step and the file; ModelError without a model.
-        With steps=True the Result carries the image of every step (the detailed view).
+        The top-level fields of the Result are the closest face's (Algorithm 2), Result.faces
+        every face's, largest first. The closest face's failure raises StepError naming the
+        failed step and the file, as with one face; another face's failure is its FaceResult's
+        error. ModelError without a model.
+        max_faces : recognise at most this many faces, the largest (1: the closest face only,
+            the thesis's system); None: all the detector found.
+        With steps=True the Result carries the image of every step of the closest face (the
+        detailed view).
         """
+        if max_faces is not None and max_faces < 1:
+            raise ValueError(f"max_faces must be at least 1, not {max_faces}")
         t0 = time.perf_counter()
+        source = a_source(image)
         a = self.analyse(image)
-        t = time.perf_counter()
-        try:
-            c = self.classify(a.parameters)
-        except EmrecError:
-            raise
-        except Exception as exc:  # a model whose SVMs don't fit these parameters
-            raise StepError(STEP_CLASSIFICATION, str(exc), a_source(image)) from exc
-        timings = dict(a.timings, classification=_ms(t))
+        timings = dict(a.timings)
+        closest = self._face_result(a, self._classify(a, source, timings))
+        faces = [closest]
+        # detection.faces is sorted by area and the closest face is its first (closest_face keeps
+        # the earlier of equal areas), so the others are the rest.
+        others = a.detection.faces[1:] if a.detection is not None else ()
+        for box in others[: None if max_faces is None else max_faces - 1]:
+            faces.append(self._recognize_other(a, box, source, timings))
         timings["total"] = _ms(t0)
-        pts_face = a.points.as_array()
-        pts_input = a.face.to_input(pts_face)
         step_imgs = None
         if steps:
             from .steps import step_images
 
             step_imgs = step_images(a.image, a.face, a.contours, a.points)
-        return Result(
-            source=a_source(image),
-            face={"box": a.face.input_box().to_list(), "extended_box": a.face.input_box(a.face.extended_box).to_list(),
-                  "rotation": round(a.face.rotation, 2),
-                  "corners": [[round(float(x), 1), round(float(y), 1)] for x, y in a.face.box_corners()]},
-            faces=[b.to_list() for b in a.face.detected],
+        return Result(source=source, **{k: getattr(closest, k) for k in FACE_FIELDS}, faces=faces,
+                      faces_found=len(a.detection.faces) if a.detection is not None else 1,
+                      timings_ms=timings, steps=step_imgs)
+
+    def _recognize_other(self, first: Analysis, box: Box, source: str | None, timings: dict) -> FaceResult:
+        """A face other than the closest: its FaceResult, with its error where a step failed.
+        Its stages' times are added to `timings`."""
+        try:
+            a = self.analyse_other(first, box)
+            _add_timings(timings, a.timings)
+            return self._face_result(a, self._classify(a, source, timings))
+        except StepError as exc:
+            detection = first.detection
+            log.debug("%s: face %s: %s", source or "image", detection.input_box(box).to_list(), exc)
+            return FaceResult(face=_face_dict(detection, box),
+                              error=(exc.with_source(source) if source and not exc.source else exc).to_dict())
+
+    def _classify(self, a: Analysis, source: str | None, timings: dict) -> Classification:
+        """classify, its time added to timings["classification"]; a model whose SVMs don't fit
+        these parameters is a StepError of the classification."""
+        t = time.perf_counter()
+        try:
+            c = self.classify(a.parameters)
+        except EmrecError:
+            raise
+        except Exception as exc:
+            raise StepError(STEP_CLASSIFICATION, str(exc), source) from exc
+        _add_timings(timings, {"classification": _ms(t)})
+        return c
+
+    @staticmethod
+    def _face_result(a: Analysis, c: Classification) -> FaceResult:
+        pts_face = a.points.as_array()
+        pts_input = a.face.to_input(pts_face)
+        return FaceResult(
+            face=_face_dict(a.face),
             points={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_input)},
             points_face={pid: [round(float(x), 2), round(float(y), 2)] for pid, (x, y) in zip(POINT_IDS, pts_face)},
             wrinkles=dict(a.contours.wrinkles),
@@ -411,8 +553,6 @@ class Recognizer:
             emotion=c.emotions["distances"],
             emotion_by_angles=c.emotions["angles"],
             scores=c.scores,
-            timings_ms=timings,
-            steps=step_imgs,
         )
 
     # --- training and evaluation (section 6.2.1) ------------------------------------------------

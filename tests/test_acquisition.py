@@ -160,10 +160,11 @@ def test_several_faces_detected_in_any_order_still_pick_the_larger(two_faces):
 def test_several_faces_recognize_reports_all_boxes_and_uses_the_larger(two_faces):
     path, canvas = two_faces
     r = Recognizer().recognize(path)
-    assert len(r.faces) == 2
-    areas = [w * h for _, _, w, h in r.faces]
+    assert len(r.faces) == r.faces_found == 2
+    boxes = [f.face["box"] for f in r.faces]
+    areas = [w * h for _, _, w, h in boxes]
     assert areas == sorted(areas, reverse=True)
-    assert r.face["box"] == r.faces[0]
+    assert r.face == r.faces[0].face
     assert r.face["box"] == acquire_face(canvas).box.to_list()
     # the feature points lie on the chosen (left, larger) face
     xs = [x for x, _ in r.points.values()]

@@ -108,6 +108,11 @@ class SerialRecognizer(Recognizer):
         with self._pipeline_lock:
             return super().step_images(image)
 
+    def recognize(self, image: ImageInput, **kwargs):
+        # Every face of the image in one turn (analyse takes the re-entrant lock again).
+        with self._pipeline_lock:
+            return super().recognize(image, **kwargs)
+
 
 @dataclass
 class Job:
