@@ -3,16 +3,19 @@
 import json
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
 from emrec import EMOTIONS, Recognizer, load_dataset
+from emrec.acquisition import DetectorOptions
+from emrec.constants import MIN_FACE_SIZE
 from emrec.datasets import person_split
-from emrec.errors import DatasetError, ModelError
+from emrec.errors import STEP_FACE_DETECTION, STEP_NORMALISATION, DatasetError, ModelError, StepError
 from emrec.facs import ROI1_CODES, ROI2_CODES
 from emrec.imageio import read_image
 from emrec.points import POINT_IDS
-from emrec.recognizer import sample_image_path
+from emrec.recognizer import FACE_FIELDS, sample_image_path
 from emrec.steps import STEP_NAMES
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -98,3 +101,128 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     assert ev.accuracy > majority + 0.05, "better than always answering the largest class"
     assert evaluation.roi_accuracy["distances"]["roi2"] > majority
     assert ev.matrix.sum() == len(test)
+
+
+# --------------------------------------------------------------------------- several faces in one image
+
+#: Where the London fixtures are pasted: (file, scale, top-left corner) on a 600 x 1100 canvas.
+#: The 20% face's box is under MIN_FACE_SIZE: detected (with a small min_face_fraction), refused
+#: by the normalisation.
+PASTED = (("london_001_neutral.jpg", 1.0, (0, 0)), ("london_002_happy.jpg", 0.6, (600, 120)),
+          ("london_003_happy.jpg", 0.2, (975, 200)))
+SMALL_FACES = DetectorOptions(min_face_fraction=0.05)
+
+
+def _pasted(tilt: float = 0.0, pasted=PASTED) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+    """The canvas and the region [x, y, w, h] of each pasted image; each turned by `tilt` degrees."""
+    canvas = np.full((600, 1100, 3), 200, np.uint8)
+    regions = []
+    for name, scale, (x, y) in pasted:
+        img = read_image(FIXTURES / name)
+        if scale != 1.0:
+            img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        h, w = img.shape[:2]
+        if tilt:
+            m = cv2.getRotationMatrix2D((w / 2, h / 2), tilt, 1.0)
+            img = cv2.warpAffine(img, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
+        canvas[y : y + h, x : x + w] = img
+        regions.append((x, y, w, h))
+    return canvas, regions
+
+
+@pytest.fixture(scope="module")
+def several_faces(tmp_path_factory):
+    canvas, regions = _pasted()
+    path = tmp_path_factory.mktemp("several_faces") / "three_faces.png"
+    assert cv2.imwrite(str(path), canvas)
+    return path, regions
+
+
+def _inside(box, region) -> bool:
+    """The box's centre lies in the region, and the box is no larger than it."""
+    bx, by, bw, bh = box
+    x, y, w, h = region
+    return x <= bx + bw / 2 <= x + w and y <= by + bh / 2 <= y + h and bw <= w and bh <= h
+
+
+@pytest.mark.parametrize("points", ["contour", "landmarks"])
+def test_several_faces_are_recognised_largest_first(several_faces, points):
+    path, regions = several_faces
+    r = Recognizer(points=points, detector=SMALL_FACES).recognize(path)
+    assert r.faces_found == len(r.faces) == 3
+    boxes = [f.face["box"] for f in r.faces]
+    areas = [w * h for _, _, w, h in boxes]
+    assert areas == sorted(areas, reverse=True)
+    for box, region in zip(boxes, regions):  # pasted largest first too
+        assert _inside(box, region), (box, region)
+    # faces[0] is the closest face (Algorithm 2), the one of the top-level fields.
+    closest = r.faces[0]
+    assert closest.ok and all(getattr(closest, k) == getattr(r, k) for k in FACE_FIELDS)
+    second = r.faces[1]
+    assert second.ok and second.emotion in EMOTIONS and second.emotion_by_angles in EMOTIONS
+    x, y, w, h = second.face["extended_box"]
+    for px, py in second.points.values():  # on the second face, in input pixels
+        assert x - 1 <= px <= x + w + 1 and y - 1 <= py <= y + h + 1
+    assert second.points != closest.points and set(second.points) == set(POINT_IDS)
+    # The small face is an error of its own, not an exception of the image.
+    small = r.faces[2]
+    assert not small.ok and small.emotion is None and small.points is None
+    assert small.error["step"] == STEP_NORMALISATION and "too small" in small.error["reason"]
+    assert small.error["file"] == str(path)
+    assert small.face["box"][2] < MIN_FACE_SIZE
+
+
+def test_several_faces_json(several_faces):
+    path, _ = several_faces
+    r = Recognizer(detector=SMALL_FACES).recognize(path)
+    d = json.loads(r.to_json())
+    assert d["faces_found"] == 3 and len(d["faces"]) == 3
+    first = d["faces"][0]
+    assert {k: first[k] for k in (*FACE_FIELDS, "aus")} == {k: d[k] for k in (*FACE_FIELDS, "aus")}
+    assert first["error"] is None and d["faces"][1]["emotion"] in EMOTIONS
+    assert d["faces"][2]["error"]["step"] == STEP_NORMALISATION and d["faces"][2]["aus"] is None
+    assert d["faces"][2]["face"]["box"] == r.faces[2].face["box"]
+
+
+def test_max_faces_limits_the_work(several_faces):
+    path, _ = several_faces
+    rec = Recognizer(detector=SMALL_FACES)
+    every, one, two = rec.recognize(path), rec.recognize(path, max_faces=1), rec.recognize(path, max_faces=2)
+    assert (len(one.faces), len(two.faces), one.faces_found, two.faces_found) == (1, 2, 3, 3)
+    assert one.faces[0] == two.faces[0] == every.faces[0] and two.faces[1] == every.faces[1]
+    assert one.emotion == every.emotion and one.points == every.points
+    with pytest.raises(ValueError):
+        rec.recognize(path, max_faces=0)
+
+
+def test_one_face_is_a_list_of_one(recognizer):
+    r = recognizer.recognize(FIXTURES / "london_002_happy.jpg")
+    assert r.faces_found == len(r.faces) == 1 and r.faces[0].face == r.face and r.faces[0].emotion == r.emotion
+
+
+def test_the_closest_face_failing_still_raises(tmp_path):
+    """The thesis's one face: when the closest face can't be recognised, the image fails, even
+    where a smaller face could be (here the closest is the only one the normalisation refuses:
+    SMALL_FACES is not needed, the image is small)."""
+    img = cv2.resize(read_image(FIXTURES / "london_001_neutral.jpg"), (110, 110), interpolation=cv2.INTER_AREA)
+    path = tmp_path / "small.png"
+    assert cv2.imwrite(str(path), img)
+    with pytest.raises(StepError) as info:
+        Recognizer().recognize(path)
+    assert info.value.step in (STEP_FACE_DETECTION, STEP_NORMALISATION)
+
+
+def test_other_faces_of_a_rotated_search_frame():
+    """Alignment on, both faces tilted past what the upright cascade finds: the search's frame
+    has both, and the second is turned like the first, then levelled by its own eyes."""
+    canvas, regions = _pasted(tilt=40, pasted=PASTED[:2])  # at 25 the cascade misses the smaller face
+    rec = Recognizer(points="landmarks", align=True)
+    with pytest.raises(StepError, match="no face"):
+        Recognizer(points="landmarks", align=False).recognize(canvas)
+    r = rec.recognize(canvas)
+    assert len(r.faces) == 2 and all(f.ok for f in r.faces), [f.error for f in r.faces]
+    for f, region in zip(r.faces, regions):
+        assert f.face["rotation"] == pytest.approx(-40, abs=6), f.face
+        x, y = np.mean(list(f.points.values()), axis=0)
+        rx, ry, rw, rh = region
+        assert rx < x < rx + rw and ry < y < ry + rh
