@@ -34,9 +34,12 @@ def cmd_recognize(args) -> int:
     rec = _recognizer(args)
     images = args.images or [str(sample_image_path())]
     failed = 0
+    # The default line is the closest face's (Algorithm 2): the other faces are only recognised
+    # where they are printed.
+    max_faces = None if args.json or args.all_faces else 1
     for path in images:
         try:
-            result = rec.recognize(path, steps=bool(args.steps))
+            result = rec.recognize(path, steps=bool(args.steps), max_faces=max_faces)
         except StepError as exc:
             failed += 1
             if args.steps:  # the steps reached still show where it went wrong
@@ -56,16 +59,24 @@ def cmd_recognize(args) -> int:
             write_steps(result.steps, args.steps, Path(path).stem)
         if args.json:
             print(result.to_json())
+        elif args.all_faces:
+            for i, face in enumerate(result.faces):
+                print(f"{path} face {i} {face.face['box']}: {_face_line(face)}")
         else:
-            d, a = result.au_codes["distances"], result.au_codes["angles"]
-            print(
-                f"{path}: {result.emotion} (angles: {result.emotion_by_angles}) "
-                f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}) "
-                f"{result.timings_ms['total']:.1f} ms"
-            )
+            print(f"{path}: {_face_line(result)} {result.timings_ms['total']:.1f} ms")
+            d = result.au_codes["distances"]
             log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
-            log.info("  face %s of %d found; wrinkles %s", result.face["box"], len(result.faces), result.wrinkles)
+            log.info("  face %s of %d found; wrinkles %s", result.face["box"], result.faces_found, result.wrinkles)
     return 1 if failed == len(images) else 0
+
+
+def _face_line(face) -> str:
+    """'happy (angles: happy) AU codes ROI1 ... ROI2 ...' of a Result or FaceResult, or its error."""
+    if getattr(face, "error", None):
+        return f"error: {face.error['step']} failed: {face.error['reason']}"
+    d, a = face.au_codes["distances"], face.au_codes["angles"]
+    return (f"{face.emotion} (angles: {face.emotion_by_angles}) "
+            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']})")
 
 
 def _print_unlabelled(ds) -> None:
@@ -136,7 +147,9 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("recognize", help="recognise the emotion and AU codes of images")
     r.add_argument("images", nargs="*", help="image files (default: the shipped sample)")
     r.add_argument("--model", help="model file (default: the model shipped with emrec)")
-    r.add_argument("--json", action="store_true", help="one JSON result per line")
+    r.add_argument("--json", action="store_true", help="one JSON result per line, with every face in its \"faces\"")
+    r.add_argument("--all-faces", action="store_true",
+                   help="one line per face found, largest first (default: the closest face's, Algorithm 2)")
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.set_defaults(func=cmd_recognize)

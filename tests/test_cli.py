@@ -94,6 +94,39 @@ def test_recognize_json_of_the_sample():
     assert r["emotion"] == lib.emotion and r["au_codes"] == lib.au_codes and r["face"] == lib.face
 
 
+@pytest.fixture(scope="module")
+def two_faces(tmp_path_factory) -> Path:
+    """london_001_neutral at full size on the left, london_002_happy at 60% on the right."""
+    canvas = np.full((600, 960, 3), 200, np.uint8)
+    canvas[:, :600] = cv2.imread(str(FIXTURES / "london_001_neutral.jpg"))
+    small = cv2.imread(str(FIXTURES / "london_002_happy.jpg"))
+    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
+    assert cv2.imwrite(str(path), canvas)
+    return path
+
+
+def test_recognize_several_faces_line_json_and_all_faces(two_faces):
+    """The default line is the closest face's; --all-faces a line per face; --json every face."""
+    lib = Recognizer().recognize(two_faces)
+    assert len(lib.faces) == 2
+    line = run("recognize", two_faces)
+    assert line.returncode == 0, line.stderr
+    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(angles: {lib.emotion_by_angles}\) .* ms\n",
+                        line.stdout), line.stdout
+    every = run("recognize", "--all-faces", two_faces)
+    assert every.returncode == 0, every.stderr
+    lines = every.stdout.splitlines()
+    assert len(lines) == 2, every.stdout
+    for i, (text, face) in enumerate(zip(lines, lib.faces)):
+        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (angles: {face.emotion_by_angles}) AU codes")
+    proc = run("recognize", "--json", two_faces)
+    r = json.loads(proc.stdout)
+    assert r["emotion"] == lib.emotion and r["faces_found"] == 2
+    assert [f["face"]["box"] for f in r["faces"]] == [f.face["box"] for f in lib.faces]
+    assert r["faces"][1]["emotion"] == lib.faces[1].emotion and r["faces"][1]["error"] is None
+
+
 def test_recognize_steps_writes_every_step_image(tmp_path):
     out = tmp_path / "steps"
     proc = run("recognize", "--steps", out, FIXTURES / "london_002_happy.jpg")
