@@ -86,7 +86,7 @@ def assert_equal_to_single_process(df, recognizer, schema, files, source_of=lamb
     timing = [c for c in expected.columns if c.startswith("time_")]
     pd.testing.assert_frame_equal(got.drop(columns=timing).reset_index(drop=True),
                                   expected.drop(columns=timing).reset_index(drop=True))
-    assert got[timing][got["success"]].notna().all().all()
+    assert got[timing][got["success"] & (got["face"] == 0)].notna().all().all()  # an image's times, once
 
 
 def bad_files(folder: Path, fixtures_dir: Path) -> dict[str, str]:
@@ -98,6 +98,16 @@ def bad_files(folder: Path, fixtures_dir: Path) -> dict[str, str]:
     cv2.imwrite(str(folder / "e_no_face.png"), np.full((240, 320), 128, np.uint8))
     return {"b_truncated.jpg": "read image", "c_empty.png": "read image", "d_text.jpg": "read image",
             "e_no_face.png": "face detection"}
+
+
+def two_faces_image(path: Path, fixtures_dir: Path) -> str:
+    """london_001_neutral and, at 60% beside it, london_002_happy: two faces the core recognises."""
+    canvas = np.full((600, 960, 3), 200, np.uint8)
+    canvas[:, :600] = cv2.imread(str(fixtures_dir / "london_001_neutral.jpg"))
+    small = cv2.imread(str(fixtures_dir / "london_002_happy.jpg"))
+    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    assert cv2.imwrite(str(path), canvas)
+    return str(path)
 
 
 def mixed_folder(tmp_path: Path, fixture_images: list[Path], fixtures_dir: Path) -> tuple[list[str], dict[str, str]]:
@@ -149,6 +159,31 @@ def test_a_row_fills_every_column(schema, recognised):
     assert row["distances_d01"] == result.distances["d01"] and "distances_wrinkle_roi1" not in row
     err = rows_table([error_row("y.jpg", "read image", "file is empty")], schema).to_pylist()[0]
     assert (err["success"], err["error_step"], err["emotion"], err["faces_found"]) == (False, "read image", None, None)
+
+
+def test_rows_of_several_faces(schema, tmp_path, fixtures_dir):
+    """A row per face, largest first; a face too small for the normalisation is a row with its
+    error and box; the image's times once, on face 0."""
+    from emrec.acquisition import DetectorOptions
+
+    canvas = np.full((600, 1100, 3), 200, np.uint8)
+    canvas[:, :600] = cv2.imread(str(fixtures_dir / "london_001_neutral.jpg"))
+    for name, scale, (x, y) in (("london_002_happy.jpg", 0.6, (600, 120)), ("london_003_happy.jpg", 0.2, (975, 200))):
+        img = cv2.resize(cv2.imread(str(fixtures_dir / name)), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        canvas[y : y + img.shape[0], x : x + img.shape[1]] = img
+    result = Recognizer(detector=DetectorOptions(min_face_fraction=0.05)).recognize(canvas)
+    rows = rows_table(result_rows("x.png", result), schema).to_pylist()
+    assert [(r["face"], r["success"], r["faces_found"]) for r in rows] == [(0, True, 3), (1, True, 3), (2, False, 3)]
+    for r, face in zip(rows, result.faces):
+        assert [r["face_x"], r["face_y"], r["face_w"], r["face_h"]] == face.face["box"]
+    assert rows[0]["emotion"] == result.emotion and rows[0]["x_8.3"] == result.points["8.3"][0]
+    assert rows[1]["emotion"] == result.faces[1].emotion and rows[1]["x_8.3"] == result.faces[1].points["8.3"][0]
+    assert rows[1]["score_angles_roi1_125"] == result.faces[1].scores["angles"]["roi1"]["125"]
+    small = rows[2]
+    assert (small["error_step"], small["emotion"], small["x_8.3"]) == ("normalisation", None, None)
+    assert "too small" in small["error_reason"]
+    assert rows[0]["time_total_ms"] == result.timings_ms["total"]
+    assert rows[1]["time_total_ms"] is None and small["time_total_ms"] is None
 
 
 def test_collect_inputs(tmp_path, fixture_images, fixtures_dir):
@@ -240,8 +275,10 @@ def test_recognize_many_equals_single_process(client, recognizer, schema, tmp_pa
     files, bad = mixed_folder(tmp_path, fixture_images, fixtures_dir)
     missing = str(tmp_path / "images" / "z_missing.jpg")
     files.append(missing)
+    files.append(two_faces_image(tmp_path / "two_faces.png", fixtures_dir))
     df = recognize_many(files, client, chunk_size=3)
-    assert list(df["file"]) == files  # input order, one row per image today
+    assert list(df["file"].drop_duplicates()) == files  # input order, a row per face
+    assert list(df["face"][df["file"] == files[-1]]) == [0, 1]
     assert_equal_to_single_process(df, recognizer, schema, files)
     by_name = df.set_index(df["file"].map(os.path.basename))
     for name, step in bad.items():

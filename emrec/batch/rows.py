@@ -2,7 +2,9 @@
 
 After OpenFace's output (one row per frame and face, columns such as ``face_id``, ``success``,
 ``x_0`` ... ``y_67``), a batch result is a table a scientist loads with one line of pandas.
-A row is a face of an image; an image whose recognition failed is one row with the error.
+A row is a face of an image, every face the detector found, largest first (Result.faces); an
+image whose recognition failed (its closest face included) is one row with the error, and a
+face after the closest whose step failed is a row with its error and its boxes.
 
 Columns, in order (``{kind}`` is distances or angles, ``{roi}`` roi1 or roi2, ``{pid}`` an MPEG-4
 point id such as 4.1, ``{class}`` one of the model's classes):
@@ -11,11 +13,12 @@ point id such as 4.1, ``{class}`` one of the model's classes):
 file                           string       absolute path of the image (the key of resuming)
 face                           int32        index of the face in the image, largest first (0: the closest
                                             face, Algorithm 2; failed images too)
-success                        bool         False: the row holds an error and no results
+success                        bool         False: the row holds an error and no results (but a failed
+                                            face's boxes)
 error_step, error_reason       string       the step that failed (StepError.step) and why; null on success
-faces_found                    int32        number of faces the detector found
-face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.face["box"])
-extended_x ... extended_h      int32        the box extended over the chin (Result.face["extended_box"])
+faces_found                    int32        number of faces the detector found (Result.faces_found)
+face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.faces[face].face["box"])
+extended_x ... extended_h      int32        the box extended over the chin (its face["extended_box"])
 face_rotation                  float64      degrees the face was turned by to level its eyes (alignment)
 emotion, emotion_by_angles     string       the emotion by distance and by angle parameters
 au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25
@@ -23,7 +26,8 @@ wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
 x_{pid}, y_{pid}               float64      the 19 feature points in input pixels
 {kind}_{name}                  float64      the parameters (Table 5.2, equation 5.2), raw face pixels / degrees
 score_{kind}_{svm}_{class}     float64      decision value per class of each SVM ({svm}: roi1, roi2, emotion)
-time_{stage}_ms                float64      milliseconds per stage (Result.timings_ms)
+time_{stage}_ms                float64      milliseconds per stage of the whole image, every face's summed
+                                            (Result.timings_ms), on the face 0 row; null on the others
 =============================  ===========  ==============================================================
 
 The score columns depend on the model's classes, so the schema is made for a model
@@ -104,37 +108,47 @@ def result_schema(model) -> pa.Schema:
 
 
 def result_rows(file: str, result) -> list[dict[str, Any]]:
-    """The rows of one Result: today one, face 0, the closest face (a later core returns every face).
+    """The rows of one Result: one per face, largest first (face 0: the closest face).
 
-    `file` is the key the row is stored under (the absolute path given to the batch).
+    `file` is the key the rows are stored under (the absolute path given to the batch).
     """
+    rows = [face_row(file, i, face, result.faces_found) for i, face in enumerate(result.faces)]
+    for stage, ms in result.timings_ms.items():  # the image's times, once
+        rows[0][f"time_{stage}_ms"] = ms
+    return rows
+
+
+def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
+    """The row of one FaceResult: its results, or its error (with the boxes where it was found)."""
+    error = face.error
     row: dict[str, Any] = {
-        "file": file, "face": 0, "success": True, "error_step": None, "error_reason": None,
-        "faces_found": len(result.faces),
+        "file": file, "face": index, "success": error is None,
+        "error_step": error["step"] if error else None, "error_reason": error["reason"] if error else None,
+        "faces_found": faces_found,
     }
-    row.update(zip((f"face_{c}" for c in _BOX), result.face["box"]))
-    row.update(zip((f"extended_{c}" for c in _BOX), result.face["extended_box"]))
-    row["face_rotation"] = result.face.get("rotation")
-    row["emotion"] = result.emotion
-    row["emotion_by_angles"] = result.emotion_by_angles
-    for kind, codes in result.au_codes.items():
+    row.update(zip((f"face_{c}" for c in _BOX), face.face["box"]))
+    row.update(zip((f"extended_{c}" for c in _BOX), face.face["extended_box"]))
+    row["face_rotation"] = face.face.get("rotation")
+    if error:
+        return row
+    row["emotion"] = face.emotion
+    row["emotion_by_angles"] = face.emotion_by_angles
+    for kind, codes in face.au_codes.items():
         for roi, code in codes.items():
             row[f"au_code_{kind}_{roi}"] = code
-    for roi, state in result.wrinkles.items():
+    for roi, state in face.wrinkles.items():
         row[f"wrinkle_{roi}"] = state
-    for pid, (x, y) in result.points.items():
+    for pid, (x, y) in face.points.items():
         row[f"x_{pid}"], row[f"y_{pid}"] = x, y
-    for kind, values in (("distances", result.distances), ("angles", result.angles)):
+    for kind, values in (("distances", face.distances), ("angles", face.angles)):
         for name, value in values.items():
             if not name.startswith("wrinkle_"):  # the wrinkle states have their own columns
                 row[f"{kind}_{name}"] = value
-    for kind, per_svm in result.scores.items():
+    for kind, per_svm in face.scores.items():
         for svm, scores in per_svm.items():
             for cls, score in scores.items():
                 row[f"score_{kind}_{svm}_{cls}"] = score
-    for stage, ms in result.timings_ms.items():
-        row[f"time_{stage}_ms"] = ms
-    return [row]
+    return row
 
 
 def error_row(file: str, step: str, reason: str) -> dict[str, Any]:

@@ -571,7 +571,7 @@ def run_batch(
                     for chunk, rows in iter_chunk_rows(c, todo, spec, chunk_size=chunk_size, max_in_flight=max_in_flight):
                         store.write_part(rows_table(rows, schema))
                         n_new += len(chunk)
-                        n_errors += len({r["file"] for r in rows if not r["success"]})
+                        n_errors += len({r["file"] for r in rows if not r["success"] and r["face"] == 0})  # images, not faces
                         if bar is not None:
                             bar.set_postfix(errors=n_errors, refresh=False)
                             bar.update(len(chunk))
