@@ -179,6 +179,17 @@
     overlay.setAttribute("viewBox", `0 0 ${w} ${h}`);
     overlay.setAttribute("preserveAspectRatio", "none");
     const stroke = Math.max(1.5, w / 300);
+    // The other faces first, as blue boxes (their emotion or error in a tooltip); the closest
+    // face (Algorithm 2), the one whose emotion is shown, over them with its chin extension and points.
+    for (const [i, face] of (result.faces || []).entries()) {
+      if (i === 0) continue;
+      const [fx, fy, fw, fh] = face.face.box;
+      const rect = svg("rect", { class: face.error ? "other-face failed" : "other-face", x: fx, y: fy,
+                                 width: fw, height: fh, "stroke-width": stroke });
+      rect.append(svg("title", {}, face.error ? `face ${i}: ${face.error.step} failed: ${face.error.reason}`
+                                              : `face ${i}: ${face.emotion} (angles: ${face.emotion_by_angles})`));
+      overlay.append(rect);
+    }
     const [ex, ey, ew, eh] = result.face.extended_box;
     const [bx, by, bw, bh] = result.face.box;
     overlay.append(svg("rect", { class: "extended", x: ex, y: ey, width: ew, height: eh, "stroke-width": stroke }));
@@ -217,7 +228,9 @@
       show($("overview-result"), true);
       drawOverlay(result);
       renderDetailed(result, null);
-      setStatus(`Recognised ${result.emotion} (distance parameters), ${result.emotion_by_angles} (angle parameters).`);
+      const others = result.faces ? result.faces.length - 1 : 0;
+      setStatus(`Recognised ${result.emotion} (distance parameters), ${result.emotion_by_angles} (angle parameters)` +
+                (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue.` : "."));
     } catch (e) {
       show($("overview-result"), false);
       showError("overview-error", e);
