@@ -346,6 +346,35 @@ def test_worker_recognises_an_image_message_with_its_header(recognizer):
     assert annotated.shape == bgr.shape and out_header == header and not np.array_equal(annotated, bgr)
 
 
+def test_worker_on_several_faces_publishes_the_closest_emotion_and_every_face(recognizer, fixture_images, tmp_path):
+    """emrec: the closest face's emotion (the thesis's one face); emrec/result: every face."""
+    canvas = np.full((600, 960, 3), 200, np.uint8)
+    canvas[:, :600] = read_image(fixture_images[0])
+    canvas[120:480, 600:960] = cv2.resize(read_image(fixture_images[3]), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    path = tmp_path / "two_faces.png"
+    assert cv2.imwrite(str(path), canvas)
+    c = Collect()
+    w = worker_for(recognizer, c, images=True, data_roots=[str(tmp_path)], publish_image=True)
+    msg = w.process(PathRequest(str(path), time.monotonic()))
+    expected = recognizer.recognize(path)
+    assert len(expected.faces) == 2 and c.emotions == [expected.emotion] and c.results == [msg]
+    assert [f["face"]["box"] for f in msg["faces"]] == [f.face["box"] for f in expected.faces]
+    assert msg["faces"][0]["emotion"] == msg["emotion"] and msg["faces"][1]["emotion"] == expected.faces[1].emotion
+    assert msg["faces_found"] == 2 and msg["error"] is None
+
+
+def test_the_annotated_image_outlines_the_other_faces(recognizer, fixture_images):
+    canvas = np.full((600, 960, 3), 200, np.uint8)
+    canvas[:, :600] = read_image(fixture_images[0])
+    canvas[120:480, 600:960] = cv2.resize(read_image(fixture_images[3]), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+    message = common.result_message(recognizer.recognize(canvas), kind="image", source="/cam")
+    closest_only = dict(message, faces=message["faces"][:1])
+    x, y, w, h = message["faces"][1]["face"]["box"]
+    both, one = common.annotate(canvas, message), common.annotate(canvas, closest_only)
+    assert not np.array_equal(both[y - 20 : y + h + 1, x : x + w + 1], one[y - 20 : y + h + 1, x : x + w + 1])
+    assert np.array_equal(both[:, :560], one[:, :560])  # the closest face's drawing is the same
+
+
 @pytest.fixture()
 def bad_inputs(tmp_path):
     (tmp_path / "notes.jpg").write_text("not an image")

@@ -341,10 +341,17 @@ def to_json(message: dict) -> str:
 # --- the annotated image of emrec/image ------------------------------------------------------------
 
 def annotate(image: np.ndarray, message: dict) -> np.ndarray:
-    """The input with the face box, the feature points and the emotion (or the error) drawn on it."""
+    """The input with the face box, the feature points and the emotion (or the error) drawn on it;
+    the other faces found as blue boxes with their emotion (or the step that failed)."""
     out = to_bgr8(image).copy()
     t = max(1, out.shape[1] // 400)
     scale = max(0.5, out.shape[1] / 900)
+    for face in (message.get("faces") or [])[1:]:  # faces[0] is the closest face, drawn below
+        x, y, w, h = face["face"]["box"]
+        cv2.rectangle(out, (x, y), (x + w, y + h), (255, 140, 60), t)
+        label = f"{face['error']['step']} failed" if face.get("error") else face["emotion"]
+        cv2.putText(out, label, (x, max(y - 6 * t, 14 * t)), cv2.FONT_HERSHEY_SIMPLEX, scale * 0.7, (255, 140, 60), t,
+                    cv2.LINE_AA)
     if message.get("ok"):
         x, y, w, h = message["face"]["box"]
         cv2.rectangle(out, (x, y), (x + w, y + h), (0, 200, 0), 2 * t)
