@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
@@ -47,3 +49,43 @@ def taiwanese() -> Path:
     if not (TAIWANESE / "manifest.csv").is_file():
         pytest.skip(f"taiwanese dataset not found at {TAIWANESE}: research-only data, not shipped")
     return TAIWANESE
+
+
+#: Images of several faces: London fixtures pasted (file, scale, top-left corner) on a grey canvas,
+#: largest first. The third face's box is under MIN_FACE_SIZE: found with a small
+#: DetectorOptions.min_face_fraction, refused by the normalisation.
+PASTED_FACES = (("london_001_neutral.jpg", 1.0, (0, 0)), ("london_002_happy.jpg", 0.6, (600, 120)),
+                ("london_003_happy.jpg", 0.2, (975, 200)))
+
+
+def _paste_faces(n: int = 2, tilt: float = 0.0, width: int | None = None) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
+    """The first n PASTED_FACES on a canvas 600 high and `width` wide (default 960 for two, 1100
+    for three), each turned by `tilt` degrees about its centre: (BGR canvas, the region
+    [x, y, w, h] of each pasted image)."""
+    canvas = np.full((600, width or (960 if n == 2 else 1100), 3), 200, np.uint8)
+    regions = []
+    for name, scale, (x, y) in PASTED_FACES[:n]:
+        img = cv2.imread(str(FIXTURES / name))
+        if scale != 1.0:
+            img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        h, w = img.shape[:2]
+        if tilt:
+            m = cv2.getRotationMatrix2D((w / 2, h / 2), tilt, 1.0)
+            img = cv2.warpAffine(img, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
+        canvas[y : y + h, x : x + w] = img
+        regions.append((x, y, w, h))
+    return canvas, regions
+
+
+@pytest.fixture(scope="session")
+def paste_faces():
+    """paste_faces(n=2, tilt=0.0, width=None) -> (canvas, regions): an image of several London faces."""
+    return _paste_faces
+
+
+@pytest.fixture(scope="session")
+def two_faces_image(tmp_path_factory) -> Path:
+    """london_001_neutral at full size and london_002_happy at 60% beside it, as a PNG file."""
+    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
+    assert cv2.imwrite(str(path), _paste_faces(2)[0])
+    return path

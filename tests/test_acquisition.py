@@ -123,16 +123,9 @@ def test_detect_faces_on_a_faceless_image_is_empty():
 
 
 @pytest.fixture(scope="module")
-def two_faces(tmp_path_factory):
+def two_faces(two_faces_image):
     """london_001_neutral at full size on the left, london_002_happy at 60% on the right."""
-    big = read_image(FIXTURES / "london_001_neutral.jpg")
-    small = cv2.resize(read_image(FIXTURES / "london_002_happy.jpg"), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = big
-    canvas[120:480, 600:960] = small
-    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
-    assert cv2.imwrite(str(path), canvas)
-    return path, canvas
+    return two_faces_image, read_image(two_faces_image)
 
 
 def test_several_faces_acquire_picks_the_larger(two_faces):

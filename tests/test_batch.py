@@ -100,16 +100,6 @@ def bad_files(folder: Path, fixtures_dir: Path) -> dict[str, str]:
             "e_no_face.png": "face detection"}
 
 
-def two_faces_image(path: Path, fixtures_dir: Path) -> str:
-    """london_001_neutral and, at 60% beside it, london_002_happy: two faces the core recognises."""
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = cv2.imread(str(fixtures_dir / "london_001_neutral.jpg"))
-    small = cv2.imread(str(fixtures_dir / "london_002_happy.jpg"))
-    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    assert cv2.imwrite(str(path), canvas)
-    return str(path)
-
-
 def mixed_folder(tmp_path: Path, fixture_images: list[Path], fixtures_dir: Path) -> tuple[list[str], dict[str, str]]:
     """Good images with bad files in the middle, sorted by name: (paths in folder order, bad ones' steps)."""
     folder = tmp_path / "images"
@@ -161,16 +151,12 @@ def test_a_row_fills_every_column(schema, recognised):
     assert (err["success"], err["error_step"], err["emotion"], err["faces_found"]) == (False, "read image", None, None)
 
 
-def test_rows_of_several_faces(schema, tmp_path, fixtures_dir):
+def test_rows_of_several_faces(schema, paste_faces):
     """A row per face, largest first; a face too small for the normalisation is a row with its
     error and box; the image's times once, on face 0."""
     from emrec.acquisition import DetectorOptions
 
-    canvas = np.full((600, 1100, 3), 200, np.uint8)
-    canvas[:, :600] = cv2.imread(str(fixtures_dir / "london_001_neutral.jpg"))
-    for name, scale, (x, y) in (("london_002_happy.jpg", 0.6, (600, 120)), ("london_003_happy.jpg", 0.2, (975, 200))):
-        img = cv2.resize(cv2.imread(str(fixtures_dir / name)), None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        canvas[y : y + img.shape[0], x : x + img.shape[1]] = img
+    canvas, _ = paste_faces(3)
     result = Recognizer(detector=DetectorOptions(min_face_fraction=0.05)).recognize(canvas)
     rows = rows_table(result_rows("x.png", result), schema).to_pylist()
     assert [(r["face"], r["success"], r["faces_found"]) for r in rows] == [(0, True, 3), (1, True, 3), (2, False, 3)]
@@ -271,11 +257,12 @@ def test_store_lock_identity_and_interrupted_merge(tmp_path, recognizer, schema,
 # --------------------------------------------------------------------------- on a LocalCluster
 
 
-def test_recognize_many_equals_single_process(client, recognizer, schema, tmp_path, fixture_images, fixtures_dir):
+def test_recognize_many_equals_single_process(client, recognizer, schema, tmp_path, fixture_images, fixtures_dir,
+                                              two_faces_image):
     files, bad = mixed_folder(tmp_path, fixture_images, fixtures_dir)
     missing = str(tmp_path / "images" / "z_missing.jpg")
     files.append(missing)
-    files.append(two_faces_image(tmp_path / "two_faces.png", fixtures_dir))
+    files.append(str(two_faces_image))
     df = recognize_many(files, client, chunk_size=3)
     assert list(df["file"].drop_duplicates()) == files  # input order, a row per face
     assert list(df["face"][df["file"] == files[-1]]) == [0, 1]

@@ -94,20 +94,9 @@ def test_recognize_json_of_the_sample():
     assert r["emotion"] == lib.emotion and r["au_codes"] == lib.au_codes and r["face"] == lib.face
 
 
-@pytest.fixture(scope="module")
-def two_faces(tmp_path_factory) -> Path:
-    """london_001_neutral at full size on the left, london_002_happy at 60% on the right."""
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = cv2.imread(str(FIXTURES / "london_001_neutral.jpg"))
-    small = cv2.imread(str(FIXTURES / "london_002_happy.jpg"))
-    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
-    assert cv2.imwrite(str(path), canvas)
-    return path
-
-
-def test_recognize_several_faces_line_json_and_all_faces(two_faces):
+def test_recognize_several_faces_line_json_and_all_faces(two_faces_image):
     """The default line is the closest face's; --all-faces a line per face; --json every face."""
+    two_faces = two_faces_image
     lib = Recognizer().recognize(two_faces)
     assert len(lib.faces) == 2
     line = run("recognize", two_faces)

@@ -105,34 +105,12 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
 
 # --------------------------------------------------------------------------- several faces in one image
 
-#: Where the London fixtures are pasted: (file, scale, top-left corner) on a 600 x 1100 canvas.
-#: The 20% face's box is under MIN_FACE_SIZE: detected (with a small min_face_fraction), refused
-#: by the normalisation.
-PASTED = (("london_001_neutral.jpg", 1.0, (0, 0)), ("london_002_happy.jpg", 0.6, (600, 120)),
-          ("london_003_happy.jpg", 0.2, (975, 200)))
-SMALL_FACES = DetectorOptions(min_face_fraction=0.05)
-
-
-def _pasted(tilt: float = 0.0, pasted=PASTED) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:
-    """The canvas and the region [x, y, w, h] of each pasted image; each turned by `tilt` degrees."""
-    canvas = np.full((600, 1100, 3), 200, np.uint8)
-    regions = []
-    for name, scale, (x, y) in pasted:
-        img = read_image(FIXTURES / name)
-        if scale != 1.0:
-            img = cv2.resize(img, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        h, w = img.shape[:2]
-        if tilt:
-            m = cv2.getRotationMatrix2D((w / 2, h / 2), tilt, 1.0)
-            img = cv2.warpAffine(img, m, (w, h), borderMode=cv2.BORDER_REPLICATE)
-        canvas[y : y + h, x : x + w] = img
-        regions.append((x, y, w, h))
-    return canvas, regions
+SMALL_FACES = DetectorOptions(min_face_fraction=0.05)  # finds the third pasted face, under MIN_FACE_SIZE
 
 
 @pytest.fixture(scope="module")
-def several_faces(tmp_path_factory):
-    canvas, regions = _pasted()
+def several_faces(tmp_path_factory, paste_faces):
+    canvas, regions = paste_faces(3)
     path = tmp_path_factory.mktemp("several_faces") / "three_faces.png"
     assert cv2.imwrite(str(path), canvas)
     return path, regions
@@ -212,10 +190,12 @@ def test_the_closest_face_failing_still_raises(tmp_path):
     assert info.value.step in (STEP_FACE_DETECTION, STEP_NORMALISATION)
 
 
-def test_other_faces_of_a_rotated_search_frame():
+def test_other_faces_of_a_rotated_search_frame(paste_faces):
     """Alignment on, both faces tilted past what the upright cascade finds: the search's frame
     has both, and the second is turned like the first, then levelled by its own eyes."""
-    canvas, regions = _pasted(tilt=40, pasted=PASTED[:2])  # at 25 the cascade misses the smaller face
+    # (At 25 degrees the search misses the smaller face; on the 960 px canvas the upright cascade
+    # finds something.)
+    canvas, regions = paste_faces(2, tilt=40, width=1100)
     rec = Recognizer(points="landmarks", align=True)
     with pytest.raises(StepError, match="no face"):
         Recognizer(points="landmarks", align=False).recognize(canvas)

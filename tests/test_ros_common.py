@@ -346,15 +346,11 @@ def test_worker_recognises_an_image_message_with_its_header(recognizer):
     assert annotated.shape == bgr.shape and out_header == header and not np.array_equal(annotated, bgr)
 
 
-def test_worker_on_several_faces_publishes_the_closest_emotion_and_every_face(recognizer, fixture_images, tmp_path):
+def test_worker_on_several_faces_publishes_the_closest_emotion_and_every_face(recognizer, two_faces_image):
     """emrec: the closest face's emotion (the thesis's one face); emrec/result: every face."""
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = read_image(fixture_images[0])
-    canvas[120:480, 600:960] = cv2.resize(read_image(fixture_images[3]), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    path = tmp_path / "two_faces.png"
-    assert cv2.imwrite(str(path), canvas)
+    path = two_faces_image
     c = Collect()
-    w = worker_for(recognizer, c, images=True, data_roots=[str(tmp_path)], publish_image=True)
+    w = worker_for(recognizer, c, images=True, data_roots=[str(path.parent)], publish_image=True)
     msg = w.process(PathRequest(str(path), time.monotonic()))
     expected = recognizer.recognize(path)
     assert len(expected.faces) == 2 and c.emotions == [expected.emotion] and c.results == [msg]
@@ -363,10 +359,8 @@ def test_worker_on_several_faces_publishes_the_closest_emotion_and_every_face(re
     assert msg["faces_found"] == 2 and msg["error"] is None
 
 
-def test_the_annotated_image_outlines_the_other_faces(recognizer, fixture_images):
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = read_image(fixture_images[0])
-    canvas[120:480, 600:960] = cv2.resize(read_image(fixture_images[3]), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
+def test_the_annotated_image_outlines_the_other_faces(recognizer, paste_faces):
+    canvas, _ = paste_faces(2)
     message = common.result_message(recognizer.recognize(canvas), kind="image", source="/cam")
     closest_only = dict(message, faces=message["faces"][:1])
     x, y, w, h = message["faces"][1]["face"]["box"]

@@ -220,17 +220,12 @@ def test_the_upload_gives_the_same_answer_as_the_facade(client, sample_image, sa
     assert d["points"] == expected.points
 
 
-def test_an_upload_of_several_faces_has_every_face(client, fixture_images):
+def test_an_upload_of_several_faces_has_every_face(client, two_faces_image):
     """The top level is the closest face (the GUI's emotion); "faces" every face, largest first."""
     from emrec import Recognizer
 
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = cv2.imread(str(fixture_images[0]))  # london_001_neutral
-    small = cv2.imread(str(fixture_images[3]))  # london_002_happy
-    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    ok, png = cv2.imencode(".png", canvas)
-    d = upload(client, png.tobytes(), "two_faces.png", mime="image/png").json()
-    expected = Recognizer().recognize(canvas)
+    d = upload(client, two_faces_image.read_bytes(), "two_faces.png", mime="image/png").json()
+    expected = Recognizer().recognize(two_faces_image)
     assert d["faces_found"] == len(d["faces"]) == 2
     assert [f["face"]["box"] for f in d["faces"]] == [f.face["box"] for f in expected.faces]
     assert d["faces"][0]["face"] == d["face"] and d["faces"][0]["emotion"] == d["emotion"] == expected.emotion

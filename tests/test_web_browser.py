@@ -265,21 +265,12 @@ def test_detailed_view_shows_every_step_and_the_au_codes(page, sample_image):
     screenshot(page, "detailed")
 
 
-def test_overview_several_faces_outlines_every_face(page, fixture_images, tmp_path):
+def test_overview_several_faces_outlines_every_face(page, two_faces_image):
     """The emotion and the points are the closest face's; the other face is a blue box."""
-    import cv2
-    import numpy as np
-
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = cv2.imread(str(fixture_images[0]))
-    small = cv2.imread(str(fixture_images[3]))
-    canvas[120:480, 600:960] = cv2.resize(small, None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    path = tmp_path / "two_faces.png"
-    cv2.imwrite(str(path), canvas)
     page.click("#tab-overview")
-    page.set_input_files("#file-input", str(path))
+    page.set_input_files("#file-input", str(two_faces_image))
     page.click("#start-afers")
-    truth = Recognizer().recognize(canvas)
+    truth = Recognizer().recognize(two_faces_image)
     sync_api.expect(page.locator("#status")).to_contain_text("1 more face outlined")
     sync_api.expect(page.locator("#emotion-distances")).to_have_text(truth.emotion)
     assert page.locator("#overlay circle.point").count() == 19
