@@ -287,7 +287,7 @@ class Recognizer:
             raise exc.with_source(source) if source and not exc.source else exc
         return Analysis(img, face, contours, points, parameters, timings, detection)
 
-    def analyse_other(self, first: Analysis, box: Box) -> Analysis:
+    def _analyse_other(self, first: Analysis, box: Box) -> Analysis:
         """The pipeline up to the parameters on another face of the image `first` analysed: `box`,
         one of first.detection.faces (frame pixels). No detection is run again; a face of a
         rotated frame (the search of _locate_or_search) is turned as that frame was.
@@ -516,7 +516,7 @@ class Recognizer:
         """A face other than the closest: its FaceResult, with its error where a step failed.
         Its stages' times are added to `timings`."""
         try:
-            a = self.analyse_other(first, box)
+            a = self._analyse_other(first, box)
             _add_timings(timings, a.timings)
             return self._face_result(a, self._classify(a, source, timings))
         except StepError as exc:
