@@ -123,16 +123,9 @@ def test_detect_faces_on_a_faceless_image_is_empty():
 
 
 @pytest.fixture(scope="module")
-def two_faces(tmp_path_factory):
+def two_faces(two_faces_image):
     """london_001_neutral at full size on the left, london_002_happy at 60% on the right."""
-    big = read_image(FIXTURES / "london_001_neutral.jpg")
-    small = cv2.resize(read_image(FIXTURES / "london_002_happy.jpg"), None, fx=0.6, fy=0.6, interpolation=cv2.INTER_AREA)
-    canvas = np.full((600, 960, 3), 200, np.uint8)
-    canvas[:, :600] = big
-    canvas[120:480, 600:960] = small
-    path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
-    assert cv2.imwrite(str(path), canvas)
-    return path, canvas
+    return two_faces_image, read_image(two_faces_image)
 
 
 def test_several_faces_acquire_picks_the_larger(two_faces):
@@ -160,10 +153,11 @@ def test_several_faces_detected_in_any_order_still_pick_the_larger(two_faces):
 def test_several_faces_recognize_reports_all_boxes_and_uses_the_larger(two_faces):
     path, canvas = two_faces
     r = Recognizer().recognize(path)
-    assert len(r.faces) == 2
-    areas = [w * h for _, _, w, h in r.faces]
+    assert len(r.faces) == r.faces_found == 2
+    boxes = [f.face["box"] for f in r.faces]
+    areas = [w * h for _, _, w, h in boxes]
     assert areas == sorted(areas, reverse=True)
-    assert r.face["box"] == r.faces[0]
+    assert r.face == r.faces[0].face
     assert r.face["box"] == acquire_face(canvas).box.to_list()
     # the feature points lie on the chosen (left, larger) face
     xs = [x for x, _ in r.points.values()]

@@ -86,7 +86,7 @@ def assert_equal_to_single_process(df, recognizer, schema, files, source_of=lamb
     timing = [c for c in expected.columns if c.startswith("time_")]
     pd.testing.assert_frame_equal(got.drop(columns=timing).reset_index(drop=True),
                                   expected.drop(columns=timing).reset_index(drop=True))
-    assert got[timing][got["success"]].notna().all().all()
+    assert got[timing][got["success"] & (got["face"] == 0)].notna().all().all()  # an image's times, once
 
 
 def bad_files(folder: Path, fixtures_dir: Path) -> dict[str, str]:
@@ -149,6 +149,27 @@ def test_a_row_fills_every_column(schema, recognised):
     assert row["distances_d01"] == result.distances["d01"] and "distances_wrinkle_roi1" not in row
     err = rows_table([error_row("y.jpg", "read image", "file is empty")], schema).to_pylist()[0]
     assert (err["success"], err["error_step"], err["emotion"], err["faces_found"]) == (False, "read image", None, None)
+
+
+def test_rows_of_several_faces(schema, paste_faces):
+    """A row per face, largest first; a face too small for the normalisation is a row with its
+    error and box; the image's times once, on face 0."""
+    from emrec.acquisition import DetectorOptions
+
+    canvas, _ = paste_faces(3)
+    result = Recognizer(detector=DetectorOptions(min_face_fraction=0.05)).recognize(canvas)
+    rows = rows_table(result_rows("x.png", result), schema).to_pylist()
+    assert [(r["face"], r["success"], r["faces_found"]) for r in rows] == [(0, True, 3), (1, True, 3), (2, False, 3)]
+    for r, face in zip(rows, result.faces):
+        assert [r["face_x"], r["face_y"], r["face_w"], r["face_h"]] == face.face["box"]
+    assert rows[0]["emotion"] == result.emotion and rows[0]["x_8.3"] == result.points["8.3"][0]
+    assert rows[1]["emotion"] == result.faces[1].emotion and rows[1]["x_8.3"] == result.faces[1].points["8.3"][0]
+    assert rows[1]["score_angles_roi1_125"] == result.faces[1].scores["angles"]["roi1"]["125"]
+    small = rows[2]
+    assert (small["error_step"], small["emotion"], small["x_8.3"]) == ("normalisation", None, None)
+    assert "too small" in small["error_reason"]
+    assert rows[0]["time_total_ms"] == result.timings_ms["total"]
+    assert rows[1]["time_total_ms"] is None and small["time_total_ms"] is None
 
 
 def test_collect_inputs(tmp_path, fixture_images, fixtures_dir):
@@ -236,12 +257,15 @@ def test_store_lock_identity_and_interrupted_merge(tmp_path, recognizer, schema,
 # --------------------------------------------------------------------------- on a LocalCluster
 
 
-def test_recognize_many_equals_single_process(client, recognizer, schema, tmp_path, fixture_images, fixtures_dir):
+def test_recognize_many_equals_single_process(client, recognizer, schema, tmp_path, fixture_images, fixtures_dir,
+                                              two_faces_image):
     files, bad = mixed_folder(tmp_path, fixture_images, fixtures_dir)
     missing = str(tmp_path / "images" / "z_missing.jpg")
     files.append(missing)
+    files.append(str(two_faces_image))
     df = recognize_many(files, client, chunk_size=3)
-    assert list(df["file"]) == files  # input order, one row per image today
+    assert list(df["file"].drop_duplicates()) == files  # input order, a row per face
+    assert list(df["face"][df["file"] == files[-1]]) == [0, 1]
     assert_equal_to_single_process(df, recognizer, schema, files)
     by_name = df.set_index(df["file"].map(os.path.basename))
     for name, step in bad.items():

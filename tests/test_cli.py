@@ -94,6 +94,28 @@ def test_recognize_json_of_the_sample():
     assert r["emotion"] == lib.emotion and r["au_codes"] == lib.au_codes and r["face"] == lib.face
 
 
+def test_recognize_several_faces_line_json_and_all_faces(two_faces_image):
+    """The default line is the closest face's; --all-faces a line per face; --json every face."""
+    two_faces = two_faces_image
+    lib = Recognizer().recognize(two_faces)
+    assert len(lib.faces) == 2
+    line = run("recognize", two_faces)
+    assert line.returncode == 0, line.stderr
+    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(angles: {lib.emotion_by_angles}\) .* ms\n",
+                        line.stdout), line.stdout
+    every = run("recognize", "--all-faces", two_faces)
+    assert every.returncode == 0, every.stderr
+    lines = every.stdout.splitlines()
+    assert len(lines) == 2, every.stdout
+    for i, (text, face) in enumerate(zip(lines, lib.faces)):
+        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (angles: {face.emotion_by_angles}) AU codes")
+    proc = run("recognize", "--json", two_faces)
+    r = json.loads(proc.stdout)
+    assert r["emotion"] == lib.emotion and r["faces_found"] == 2
+    assert [f["face"]["box"] for f in r["faces"]] == [f.face["box"] for f in lib.faces]
+    assert r["faces"][1]["emotion"] == lib.faces[1].emotion and r["faces"][1]["error"] is None
+
+
 def test_recognize_steps_writes_every_step_image(tmp_path):
     out = tmp_path / "steps"
     proc = run("recognize", "--steps", out, FIXTURES / "london_002_happy.jpg")

@@ -346,6 +346,29 @@ def test_worker_recognises_an_image_message_with_its_header(recognizer):
     assert annotated.shape == bgr.shape and out_header == header and not np.array_equal(annotated, bgr)
 
 
+def test_worker_on_several_faces_publishes_the_closest_emotion_and_every_face(recognizer, two_faces_image):
+    """emrec: the closest face's emotion (the thesis's one face); emrec/result: every face."""
+    path = two_faces_image
+    c = Collect()
+    w = worker_for(recognizer, c, images=True, data_roots=[str(path.parent)], publish_image=True)
+    msg = w.process(PathRequest(str(path), time.monotonic()))
+    expected = recognizer.recognize(path)
+    assert len(expected.faces) == 2 and c.emotions == [expected.emotion] and c.results == [msg]
+    assert [f["face"]["box"] for f in msg["faces"]] == [f.face["box"] for f in expected.faces]
+    assert msg["faces"][0]["emotion"] == msg["emotion"] and msg["faces"][1]["emotion"] == expected.faces[1].emotion
+    assert msg["faces_found"] == 2 and msg["error"] is None
+
+
+def test_the_annotated_image_outlines_the_other_faces(recognizer, paste_faces):
+    canvas, _ = paste_faces(2)
+    message = common.result_message(recognizer.recognize(canvas), kind="image", source="/cam")
+    closest_only = dict(message, faces=message["faces"][:1])
+    x, y, w, h = message["faces"][1]["face"]["box"]
+    both, one = common.annotate(canvas, message), common.annotate(canvas, closest_only)
+    assert not np.array_equal(both[y - 20 : y + h + 1, x : x + w + 1], one[y - 20 : y + h + 1, x : x + w + 1])
+    assert np.array_equal(both[:, :560], one[:, :560])  # the closest face's drawing is the same
+
+
 @pytest.fixture()
 def bad_inputs(tmp_path):
     (tmp_path / "notes.jpg").write_text("not an image")

@@ -220,6 +220,19 @@ def test_the_upload_gives_the_same_answer_as_the_facade(client, sample_image, sa
     assert d["points"] == expected.points
 
 
+def test_an_upload_of_several_faces_has_every_face(client, two_faces_image):
+    """The top level is the closest face (the GUI's emotion); "faces" every face, largest first."""
+    from emrec import Recognizer
+
+    d = upload(client, two_faces_image.read_bytes(), "two_faces.png", mime="image/png").json()
+    expected = Recognizer().recognize(two_faces_image)
+    assert d["faces_found"] == len(d["faces"]) == 2
+    assert [f["face"]["box"] for f in d["faces"]] == [f.face["box"] for f in expected.faces]
+    assert d["faces"][0]["face"] == d["face"] and d["faces"][0]["emotion"] == d["emotion"] == expected.emotion
+    assert d["faces"][1]["emotion"] == expected.faces[1].emotion and d["faces"][1]["error"] is None
+    assert d["faces"][1]["face"]["box"][0] > 600 > d["face"]["box"][0] + d["face"]["box"][2] / 2
+
+
 def test_step_images_are_addressable_by_url(client, sample_bytes):
     d = upload(client, sample_bytes, steps=True).json()
     steps = d["step_images"]
