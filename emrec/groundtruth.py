@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .errors import DatasetError
@@ -156,3 +157,15 @@ def normalised_errors(found: np.ndarray, truth: np.ndarray, iod: float) -> np.nd
     if not iod > 0:
         raise ValueError(f"the inter-ocular distance must be positive, not {iod}")
     return np.hypot(*(found - truth).T) / iod
+
+
+def rotated(image: np.ndarray, points: np.ndarray, degrees: float) -> tuple[np.ndarray, np.ndarray]:
+    """The image rotated by `degrees` (counter-clockwise on screen, cv2.getRotationMatrix2D's
+    sense) about its centre, borders replicated, and its (N, 2) ground-truth points rotated with
+    the same matrix: a tilted test face whose true points are known. Distances, and so the
+    inter-ocular distance, are unchanged."""
+    h, w = image.shape[:2]
+    m = cv2.getRotationMatrix2D((w / 2.0, h / 2.0), float(degrees), 1.0)
+    out = cv2.warpAffine(image, m, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    pts = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return out, pts @ m[:, :2].T + m[:, 2]

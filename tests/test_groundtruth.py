@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import cv2
 import numpy as np
 import pytest
 
@@ -9,7 +10,7 @@ from emrec import Recognizer
 from emrec.errors import DatasetError
 from emrec.groundtruth import (
     FRL_POINTS, MPEG4_FROM_FRL, inter_ocular_frl, inter_ocular_ibug, mpeg4_from_frl, mpeg4_from_ibug,
-    normalised_errors, read_pts, read_tem,
+    normalised_errors, read_pts, read_tem, rotated,
 )
 from emrec.points import POINT_IDS
 
@@ -134,3 +135,38 @@ def test_landmark_backend_nme_on_the_fixtures():
         a = rec.analyse(FIXTURES / f"{stem}.jpg")
         errors = normalised_errors(a.face.to_input(a.points.as_array()), mpeg4_from_frl(frl), inter_ocular_frl(frl))
         assert errors.mean() < 0.08, (stem, dict(zip(POINT_IDS, errors.round(3))))
+
+
+def test_rotated_moves_the_truth_with_the_image():
+    img = np.zeros((100, 200, 3), np.uint8)
+    img[40, 130] = 255
+    out, pts = rotated(img, np.array([[130.0, 40.0]]), 90)  # counter-clockwise on screen
+    assert pts[0] == pytest.approx((90.0, 20.0))  # about the centre (100, 50): right of it -> above it
+    y, x = np.unravel_index(out[..., 0].argmax(), out.shape[:2])
+    assert (x, y) == pytest.approx(pts[0], abs=1)
+
+
+def test_alignment_keeps_the_landmark_nme_at_15_degrees():
+    """london_001 rotated by 15 degrees: with align=True the landmark backend's 19 points, mapped
+    to the input, are within 0.08 inter-ocular distances of the rotated manual points on average;
+    rotated back they lie where the upright image's points are."""
+    rec = Recognizer(points="landmarks", align=True)
+    img = cv2.imread(str(FIXTURES / "london_001_neutral.jpg"))
+    frl = read_tem(FIXTURES / "london_001_neutral.tem") * FIXTURE_SCALE
+    truth, iod = mpeg4_from_frl(frl), inter_ocular_frl(frl)
+    upright = rec.analyse(img)
+    upright_points = upright.face.to_input(upright.points.as_array())
+    for degrees in (15, -15):
+        image, true_pts = rotated(img, truth, degrees)
+        a = rec.analyse(image)
+        # The face was found and turned back by about the test rotation plus its own small tilt.
+        assert a.face.rotation == pytest.approx(upright.face.rotation - degrees, abs=2.5)
+        found = a.face.to_input(a.points.as_array())
+        errors = normalised_errors(found, true_pts, iod)
+        assert errors.mean() < 0.08, (degrees, dict(zip(POINT_IDS, errors.round(3))))
+        # Undo the test rotation: the points land on the upright image's.
+        h, w = img.shape[:2]
+        back = cv2.invertAffineTransform(cv2.getRotationMatrix2D((w / 2, h / 2), degrees, 1.0))
+        unrotated = found @ back[:, :2].T + back[:, 2]
+        assert normalised_errors(unrotated, upright_points, iod).mean() < 0.03
+        assert normalised_errors(unrotated, truth, iod).mean() < 0.08

@@ -1,0 +1,160 @@
+"""Rotation alignment benchmark: the 19 points and the emotion on faces rotated in the image plane.
+
+    PYTHONPATH=$PWD python benchmarks/bench_rotation.py [--limit N] [--angles 0,5,10,15,25] [--json out.json]
+
+Each frl_london image is rotated in memory (emrec.groundtruth.rotated: cv2.warpAffine about the
+image centre, borders replicated) by each angle, the sign alternating by image (even images of the
+sorted list counter-clockwise on screen, odd ones clockwise), and its manual points with the same
+matrix. For each backend, with the rotation alignment off and on (Recognizer(points=...,
+align=...), the backend's shipped model):
+
+- points, on the 102 delineated neutral faces (as bench_points: error / inter-ocular distance, a
+  failed image or a chosen face that is not the annotated one counts as not found, and as above
+  0.10): share of faces found, mean NME of the measured faces, share of all faces < 0.10;
+- emotion, on the 204 neutral / smiling images: the share whose emotion (by distances, the one
+  Result.emotion gives) is the same as on the unrotated image with the same recognizer, of the
+  images recognised unrotated (a failure at an angle counts as changed); and the share of all
+  images recognised as their label (neutral, happy).
+"""
+
+from __future__ import annotations
+
+import os
+
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from bench_points import SHARED, frl_items, locate  # noqa: E402
+
+from emrec import Recognizer  # noqa: E402
+from emrec.errors import StepError  # noqa: E402
+from emrec.groundtruth import rotated  # noqa: E402
+from emrec.recognizer import POINT_BACKENDS  # noqa: E402
+
+ANGLES = (0.0, 5.0, 10.0, 15.0, 25.0)
+#: The labels of frl_london's two folders.
+LABELS = {"neutral": "neutral", "smiling": "happy"}
+
+
+def signed(angle: float, index: int) -> float:
+    return angle if index % 2 == 0 else -angle
+
+
+def emotion(rec: Recognizer, analysis) -> str:
+    return rec.classify(analysis.parameters).emotions["distances"]
+
+
+def run(rec: Recognizer, items, smiling: list[Path], angles) -> dict:
+    """{angle: figures} of one recognizer; emotions of every image per angle (None: failed)."""
+    n = len(items)
+    emotions: dict[float, dict[str, str | None]] = {a: {} for a in angles}
+    points: dict[float, dict] = {}
+    t = time.perf_counter()
+    for i, (path, truth, iod) in enumerate(items):
+        img = cv2.imread(str(path))
+        for angle in angles:
+            deg = signed(angle, i)
+            image, true_pts = rotated(img, truth, deg) if deg else (img, truth)
+            a, result = locate(rec, image, path.name, true_pts, iod)
+            p = points.setdefault(angle, {"errors": [], "failures": []})
+            if a is None:
+                p["failures"].append(dict(result, degrees=deg))
+                emotions[angle][f"neutral/{path.name}"] = _emotion_of(rec, image)  # the emotion needs no annotated face
+            else:
+                p["errors"].append(float(result.mean()))
+                emotions[angle][f"neutral/{path.name}"] = emotion(rec, a)
+    for i, path in enumerate(smiling):
+        img = cv2.imread(str(path))
+        for angle in angles:
+            deg = signed(angle, i)
+            image = rotated(img, np.zeros((0, 2)), deg)[0] if deg else img
+            emotions[angle][f"smiling/{path.name}"] = _emotion_of(rec, image)
+    base = emotions[angles[0]]
+    recognised = [k for k, v in base.items() if v is not None]
+    out = {}
+    for angle in angles:
+        e = np.array(points[angle]["errors"])
+        em = emotions[angle]
+        out[angle] = {
+            "n_images": n, "found": len(e) / n if n else None,
+            "mean_nme": float(e.mean()) if len(e) else None,
+            "share_below_0.10": float(np.sum(e < 0.10) / n) if n else None,
+            "n_emotion_images": len(em), "n_recognised_unrotated": len(recognised),
+            "emotion_same": sum(em[k] == base[k] for k in recognised) / len(recognised) if recognised else None,
+            "emotion_correct": sum(v == LABELS[k.split("/")[0]] for k, v in em.items()) / len(em) if em else None,
+            "failures": points[angle]["failures"],
+        }
+    out["seconds"] = time.perf_counter() - t
+    return out
+
+
+def _emotion_of(rec: Recognizer, image) -> str | None:
+    try:
+        return emotion(rec, rec.analyse(image))
+    except StepError:
+        return None
+
+
+def _fmt(v) -> str:
+    return "-" if v is None else f"{v:.3f}"
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--backends", default=",".join(POINT_BACKENDS), help="comma-separated: contour,landmarks")
+    ap.add_argument("--angles", default=",".join(f"{a:g}" for a in ANGLES),
+                    help="comma-separated degrees, the first the reference (0)")
+    ap.add_argument("--limit", type=int, default=0, help="only the first N persons (0: all 102)")
+    ap.add_argument("--json", help="also write the figures to this file")
+    args = ap.parse_args()
+    cv2.setNumThreads(1)
+    print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
+    angles = [float(a) for a in args.angles.split(",")]
+    root = SHARED / "frl_london"
+    items = frl_items(root)[: args.limit or None]
+    smiling = [root / "smiling" / p.name.replace("_03.jpg", "_08.jpg") for p, _, _ in items]
+    smiling = [p for p in smiling if p.exists()]
+    results: dict[str, dict] = {}
+    for backend in args.backends.split(","):
+        for align in (False, True):
+            key = f"{backend} align={'on' if align else 'off'}"
+            results[key] = run(Recognizer(points=backend, align=align), items, smiling, angles)
+            print(f"{key}: {results[key]['seconds']:.1f} s", flush=True)
+
+    print(f"\n== {len(items)} delineated neutral faces (points), {len(items) + len(smiling)} neutral + smiling images"
+          " (emotion); angle sign alternating by image ==")
+    print("| backend | align | degrees | faces found | mean NME | faces < 0.10 | emotion as unrotated | emotion correct |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    for key, r in results.items():
+        backend, align = key.split(" align=")
+        for angle in angles:
+            f = r[angle]
+            print(f"| {backend} | {align} | {'±' if angle else ''}{angle:g} | {_fmt(f['found'])} | {_fmt(f['mean_nme'])} | "
+                  f"{_fmt(f['share_below_0.10'])} | {_fmt(f['emotion_same'])} | {_fmt(f['emotion_correct'])} |")
+    for key, r in results.items():
+        base = r[angles[0]]
+        print(f"\n{key}: emotion recognised on {base['n_recognised_unrotated']} of {base['n_emotion_images']} unrotated images")
+        for angle in angles:
+            fails = r[angle]["failures"]
+            if fails:
+                print(f"  {angle:g} deg: {len(fails)} points failures: "
+                      + ", ".join(f"{x['file']} ({x['degrees']:+g}: {x['step']}: {x['reason'][:40]})" for x in fails[:6])
+                      + (" ..." if len(fails) > 6 else ""))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"command": sys.argv, "results": {
+            k: {str(a): v for a, v in r.items()} for k, r in results.items()}}, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
