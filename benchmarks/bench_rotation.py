@@ -1,6 +1,6 @@
 """Rotation alignment benchmark: the 19 points and the emotion on faces rotated in the image plane.
 
-    PYTHONPATH=$PWD python benchmarks/bench_rotation.py [--limit N] [--angles 0,5,10,15,25] [--json out.json]
+    PYTHONPATH=$PWD python benchmarks/bench_rotation.py [--limit N] [--angles 0,1,5,10,15,25] [--json out.json]
 
 Each frl_london image is rotated in memory (emrec.groundtruth.rotated: cv2.warpAffine about the
 image centre, borders replicated) by each angle, the sign alternating by image (even images of the
@@ -41,7 +41,8 @@ from emrec.errors import StepError  # noqa: E402
 from emrec.groundtruth import rotated  # noqa: E402
 from emrec.recognizer import POINT_BACKENDS  # noqa: E402
 
-ANGLES = (0.0, 5.0, 10.0, 15.0, 25.0)
+#: 1 degree is the noise floor: it changes the Haar box and the pixels a little, the tilt hardly.
+ANGLES = (0.0, 1.0, 5.0, 10.0, 15.0, 25.0)
 #: The labels of frl_london's two folders.
 LABELS = {"neutral": "neutral", "smiling": "happy"}
 
