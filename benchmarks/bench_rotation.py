@@ -48,7 +48,7 @@ LABELS = {"neutral": "neutral", "smiling": "happy"}
 
 
 def signed(angle: float, index: int) -> float:
-    return angle if index % 2 == 0 else -angle
+    return angle if index % 2 == 0 or not angle else -angle
 
 
 def emotion(rec: Recognizer, analysis) -> str:
