@@ -8,9 +8,11 @@ grouped cross-validation (no person in two folds) and a safe file format (skops)
 
 from __future__ import annotations
 
+import copy
+import functools
 import logging
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from sklearn.exceptions import FitFailedWarning
@@ -33,6 +35,7 @@ class TrainedSVM:
     gamma: float
     selection: str  # e.g. "grid search, 10-fold cross-validation, person-grouped"
     cv_accuracy: float | None  # mean accuracy of the chosen C, gamma over the folds
+    _ovo: SVC | None = field(default=None, init=False, repr=False, compare=False)
 
     @property
     def classes(self) -> list:
@@ -51,14 +54,49 @@ class TrainedSVM:
         return self.svc.classes_[np.argmax(s, axis=1)], s
 
     def scores(self, X: np.ndarray) -> np.ndarray:
-        """One-vs-rest decision values, (n, n_classes) in `classes` order: higher = more likely."""
-        d = self.svc.decision_function(np.atleast_2d(X))
-        return d.reshape(len(np.atleast_2d(X)), -1)
+        """One-vs-rest decision values, (n, n_classes) in `classes` order: higher = more likely.
+
+        For an SVC, LibSVM's one-vs-one values turned into scikit-learn's one-vs-rest ones
+        (votes plus a confidence below one) by ovo_to_ovr, whose matrix products take a tenth of
+        the time of scikit-learn's loop over class pairs (0.35 ms per call, four calls per face).
+        """
+        X = np.atleast_2d(X)
+        if isinstance(self.svc, SVC) and len(self.svc.classes_) > 2:
+            if self._ovo is None:  # the fitted SVC giving raw one-vs-one values (a shallow copy)
+                self._ovo = copy.copy(self.svc)
+                self._ovo.decision_function_shape = "ovo"
+            return ovo_to_ovr(self._ovo.decision_function(X), len(self.svc.classes_))
+        return self.svc.decision_function(X).reshape(len(X), -1)
 
     def info(self) -> dict:
         return {"C": self.C, "gamma": self.gamma, "selection": self.selection, "cv_accuracy": self.cv_accuracy,
                 "classes": [c if isinstance(c, str) else int(c) for c in self.classes],
                 "support_vectors": int(self.svc.support_vectors_.shape[0]) if hasattr(self.svc, "support_vectors_") else None}
+
+
+
+
+@functools.lru_cache(maxsize=8)
+def _pair_matrices(n_classes: int) -> tuple[np.ndarray, np.ndarray]:
+    """(pairs, n_classes) one-hot matrices of each one-vs-one pair's first and second class, in
+    LibSVM's pair order (0-1, 0-2, ..., 1-2, ...)."""
+    pairs = [(i, j) for i in range(n_classes) for j in range(i + 1, n_classes)]
+    first, second = np.zeros((len(pairs), n_classes)), np.zeros((len(pairs), n_classes))
+    for k, (i, j) in enumerate(pairs):
+        first[k, i] = second[k, j] = 1.0
+    return first, second
+
+
+def ovo_to_ovr(ovo: np.ndarray, n_classes: int) -> np.ndarray:
+    """scikit-learn's one-vs-rest transform of one-vs-one values (sklearn.utils.multiclass.
+    _ovr_decision_function with predictions = ovo < 0 and confidences = -ovo): per class its
+    votes plus its summed confidence squashed into (-1/3, 1/3), so votes decide and confidence
+    breaks ties."""
+    first, second = _pair_matrices(n_classes)
+    ovo = np.atleast_2d(ovo)
+    votes = (ovo >= 0) @ first + (ovo < 0) @ second
+    confidence = ovo @ first - ovo @ second
+    return votes + confidence / (3 * (np.abs(confidence) + 1))
 
 
 def _svc(C: float, gamma: float) -> SVC:

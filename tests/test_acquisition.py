@@ -296,3 +296,14 @@ def test_face_to_input_on_a_real_face_lands_on_the_same_pixels():
     a = face.grey[ys.ravel(), xs.ravel()].astype(float)
     b = grey[back[:, 1], back[:, 0]].astype(float)
     assert np.corrcoef(a, b)[0, 1] > 0.9
+
+
+def test_a_face_the_shrunk_search_misses_is_found_by_the_retry():
+    """frl_london 005: nothing at 20% scale steps on the shrunk image; the retry at the thesis's
+    10% steps on a larger one finds it (6 of the 204 London faces)."""
+    img = read_image(FIXTURES / "london_005_neutral.jpg")
+    with pytest.raises(StepError, match="no face"):
+        acquire_face(img, DetectorOptions(retry=False))
+    face = acquire_face(img, DetectorOptions())
+    assert 0.25 * 600 < face.box.w < 0.6 * 600
+    assert 150 < face.box.x + face.box.w / 2 < 450

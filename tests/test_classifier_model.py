@@ -115,3 +115,17 @@ def test_save_is_atomic(small_model, tmp_path, monkeypatch):
         model.save(target)
     assert target.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["keep.json"]  # no temp file left behind
+
+
+def test_one_vs_rest_scores_equal_scikit_learns():
+    """TrainedSVM.scores turns LibSVM's one-vs-one values into one-vs-rest ones itself (faster);
+    the values must be scikit-learn's own."""
+    from sklearn.svm import SVC
+
+    from emrec.classifier import TrainedSVM
+
+    rng = np.random.default_rng(0)
+    X, y = rng.normal(size=(300, 9)), rng.integers(0, 7, 300)
+    svc = SVC(C=10, gamma=0.5).fit(X, y)
+    np.testing.assert_allclose(TrainedSVM(svc, 10, 0.5, "", None).scores(X[:60]), svc.decision_function(X[:60]), atol=1e-12)
+    assert svc.decision_function_shape == "ovr", "the model's own SVC is left as it was"
