@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-batch experiment clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -17,6 +17,17 @@ test: setup-test
 
 benchmark: setup
 	.venv/bin/python benchmarks/bench_core.py
+
+# Every emotion stage, 10 person-independent splits, leave-one-person-out, frl_london (about 25 minutes).
+benchmark-accuracy: setup
+	.venv/bin/python benchmarks/bench_accuracy.py --seeds 10 --lopo
+
+# The shipped models, trained on all of the taiwanese set (research use only; see README).
+TAIWANESE ?= ../shared/datasets/taiwanese
+models: setup
+	.venv/bin/emrec train $(TAIWANESE) --grouped --stage single --out emrec/data/model_contour.json
+	.venv/bin/emrec train $(TAIWANESE) --grouped --stage single --points landmarks --align --out emrec/data/model_landmarks.json
+	cp emrec/data/model_landmarks.json emrec/data/default_model.json
 
 # Chapter 6 of the thesis on the taiwanese set, written to docs/results/ (about 5 minutes).
 experiment: setup

@@ -228,7 +228,8 @@ def test_overview_upload_the_sample_and_see_the_emotion(page, sample_image, brow
     page.click("#start-afers")
     expect(page.locator("#overview-result")).to_be_visible()
     truth = Recognizer().recognize(sample_image)  # the served model is the shipped one
-    expect(page.locator("#emotion-distances")).to_have_text(truth.emotion)
+    expect(page.locator("#emotion")).to_have_text(truth.emotion)
+    expect(page.locator("#emotion-distances")).to_have_text(truth.emotions["distances"])
     expect(page.locator("#emotion-angles")).to_have_text(truth.emotion_by_angles)
     assert re.fullmatch(r"\d+\.\d ms \(round trip \d+ ms\)", page.text_content("#computation-time"))
     # The face box and the 19 points drawn over the image, in its pixel coordinates.
@@ -272,7 +273,7 @@ def test_overview_several_faces_outlines_every_face(page, two_faces_image):
     page.click("#start-afers")
     truth = Recognizer().recognize(two_faces_image)
     sync_api.expect(page.locator("#status")).to_contain_text("1 more face outlined")
-    sync_api.expect(page.locator("#emotion-distances")).to_have_text(truth.emotion)
+    sync_api.expect(page.locator("#emotion")).to_have_text(truth.emotion)
     assert page.locator("#overlay circle.point").count() == 19
     box = [float(page.get_attribute("#overlay rect.box", a)) for a in ("x", "y", "width", "height")]
     other = [float(page.get_attribute("#overlay rect.other-face", a)) for a in ("x", "y", "width", "height")]

@@ -20,12 +20,16 @@ faces_found                    int32        number of faces the detector found (
 face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.faces[face].face["box"])
 extended_x ... extended_h      int32        the box extended over the chin (its face["extended_box"])
 face_rotation                  float64      degrees the face was turned by to level its eyes (alignment)
-emotion, emotion_by_angles     string       the emotion by distance and by angle parameters
+emotion                        string       the emotion of the model's emotion stage (Result.emotion)
+emotion_stage                  string       that stage: thesis, fusion or single (emrec.emotion)
+emotion_{answer}               string       every answer: by distances, by angles (the thesis's stage),
+                                            fusion, single; null where the model lacks that stage
 au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25
 wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
 x_{pid}, y_{pid}               float64      the 19 feature points in input pixels
 {kind}_{name}                  float64      the parameters (Table 5.2, equation 5.2), raw face pixels / degrees
 score_{kind}_{svm}_{class}     float64      decision value per class of each SVM ({svm}: roi1, roi2, emotion)
+score_{stage}_emotion_{class}  float64      the fusion and single stages' score per emotion (where the model has them)
 time_{stage}_ms                float64      milliseconds per stage of the whole image, every face's summed
                                             (Result.timings_ms), on the face 0 row; null on the others
 =============================  ===========  ==============================================================
@@ -41,6 +45,7 @@ from typing import Any
 
 import pyarrow as pa
 
+from ..emotion import EMOTION_STAGES
 from ..errors import StepError
 from ..parameters import ANGLES, DISTANCES, PARAMETER_TYPES, ROIS
 from ..points import POINT_IDS
@@ -51,6 +56,10 @@ TIMING_STAGES = ("read", "face_acquisition", "feature_points", "contours", "para
 
 #: The SVMs whose scores are kept, per parameter type: the two ROI SVMs and the emotion SVM.
 SCORE_SVMS = (*ROIS, "emotion")
+#: The emotion stages beyond the thesis whose scores are kept where the model has them.
+STAGES_BEYOND = tuple(s for s in EMOTION_STAGES if s != "thesis")
+#: The answers of Result.emotions: by distances and by angles (the thesis's stage), then the others.
+EMOTION_ANSWERS = (*PARAMETER_TYPES, *STAGES_BEYOND)
 
 #: Error step of a file whose recognition raised something other than a StepError (a bug, a
 #: library failure): it still becomes a row, never a stopped batch.
@@ -71,7 +80,8 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     *((f"extended_{c}", pa.int32()) for c in _BOX),
     ("face_rotation", pa.float64()),
     ("emotion", pa.string()),
-    ("emotion_by_angles", pa.string()),
+    ("emotion_stage", pa.string()),
+    *((f"emotion_{answer}", pa.string()) for answer in EMOTION_ANSWERS),
     *((f"au_code_{kind}_{roi}", pa.int64()) for kind in PARAMETER_TYPES for roi in ROIS),
     *((f"wrinkle_{roi}", pa.int8()) for roi in ROIS),
     *((f"{axis}_{pid}", pa.float64()) for pid in POINT_IDS for axis in ("x", "y")),
@@ -92,6 +102,9 @@ def score_classes(model) -> dict[str, dict[str, list[str]]]:
         for svm in SCORE_SVMS:
             name = "emotion" if svm == "emotion" else f"{svm}_{kind}"
             out[kind][svm] = [str(c) for c in model.svms[name].classes]
+    for stage in STAGES_BEYOND:
+        if stage in model.svms:
+            out[stage] = {"emotion": [str(c) for c in model.svms[stage].classes]}
     return out
 
 
@@ -113,6 +126,9 @@ def result_rows(file: str, result) -> list[dict[str, Any]]:
     `file` is the key the rows are stored under (the absolute path given to the batch).
     """
     rows = [face_row(file, i, face, result.faces_found) for i, face in enumerate(result.faces)]
+    for row in rows:
+        if row["success"]:
+            row["emotion_stage"] = result.emotion_stage
     for stage, ms in result.timings_ms.items():  # the image's times, once
         rows[0][f"time_{stage}_ms"] = ms
     return rows
@@ -132,7 +148,8 @@ def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
     if error:
         return row
     row["emotion"] = face.emotion
-    row["emotion_by_angles"] = face.emotion_by_angles
+    for answer in EMOTION_ANSWERS:
+        row[f"emotion_{answer}"] = (face.emotions or {}).get(answer)
     for kind, codes in face.au_codes.items():
         for roi, code in codes.items():
             row[f"au_code_{kind}_{roi}"] = code

@@ -2,6 +2,9 @@
 // Plain JavaScript, no build step. Everything from the server is shown with textContent.
 "use strict";
 
+// Names of the emotion stages (emrec/emotion.py) for the overview.
+const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the ROI SVMs", single: "single-phase classifier" };
+
 (() => {
   const $ = (id) => document.getElementById(id);
   const SVG = "http://www.w3.org/2000/svg";
@@ -221,7 +224,10 @@
       }
       const roundTrip = performance.now() - t0;
       state.last = result;
-      $("emotion-distances").textContent = result.emotion;
+      // The model's emotion stage, then the thesis's two answers (its overview view).
+      $("emotion").textContent = result.emotion;
+      $("emotion-label").textContent = `Emotion (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage})`;
+      $("emotion-distances").textContent = (result.emotions && result.emotions.distances) || result.emotion;
       $("emotion-angles").textContent = result.emotion_by_angles;
       $("computation-time").textContent =
         `${result.timings_ms.total.toFixed(1)} ms (round trip ${roundTrip.toFixed(0)} ms)`;
@@ -229,7 +235,9 @@
       drawOverlay(result);
       renderDetailed(result, null);
       const others = result.faces ? result.faces.length - 1 : 0;
-      setStatus(`Recognised ${result.emotion} (distance parameters), ${result.emotion_by_angles} (angle parameters)` +
+      setStatus(`Recognised ${result.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage}); ` +
+                `the thesis's SVMs: ${$("emotion-distances").textContent} (distance parameters), ` +
+                `${result.emotion_by_angles} (angle parameters)` +
                 (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue.` : "."));
     } catch (e) {
       show($("overview-result"), false);
