@@ -27,7 +27,6 @@ TAIWANESE ?= ../shared/datasets/taiwanese
 models: setup
 	.venv/bin/emrec train $(TAIWANESE) --grouped --stage single --out emrec/data/model_contour.json
 	.venv/bin/emrec train $(TAIWANESE) --grouped --stage single --points landmarks --align --out emrec/data/model_landmarks.json
-	cp emrec/data/model_landmarks.json emrec/data/default_model.json
 
 # Chapter 6 of the thesis on the taiwanese set, written to docs/results/ (about 5 minutes).
 experiment: setup

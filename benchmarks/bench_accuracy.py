@@ -141,11 +141,12 @@ def main() -> int:
     else:
         print(f"taiwanese: skipped, {root} not found (research-only data, not shipped)")
     print("\n== frl_london neutral vs happy, shipped models (trained on taiwanese only) ==")
-    for path in (default_model_path(), default_model_path("contour"), default_model_path("landmarks")):
+    for path in (default_model_path("contour"), default_model_path("landmarks")):
         res = london(path)
         if res is None:
             break
-        print(f"  {res['model']} (stage {res['emotion_stage']}): failed {len(res['failed'])} of {res['images']}")
+        default = " (the default model)" if path == default_model_path() else ""
+        print(f"  {res['model']}{default} (stage {res['emotion_stage']}): failed {len(res['failed'])} of {res['images']}")
         for k in ANSWERS:
             if k in res["seven_class"]:
                 print(f"    {k:10s} 7-class {res['seven_class'][k]:.1%}, neutral-vs-happy {res['neutral_vs_happy'][k]:.1%}")

@@ -35,8 +35,9 @@ from .points import POINT_IDS, FeaturePoints, contour_points
 
 log = logging.getLogger("emrec")
 
-#: The shipped default model (trained on all of the taiwanese set, see README).
-DEFAULT_MODEL = "default_model.json"
+#: The backend of the shipped default model: the better measured one (README, "Shipped models").
+#: Both backends' models ship, trained on all of the taiwanese set.
+DEFAULT_POINTS = "landmarks"
 
 
 #: The feature-point backends: the thesis's contours (section 5.2.2) and dlib's landmarks.
@@ -49,7 +50,7 @@ SEARCH_ROTATIONS = (-20.0, 20.0, -40.0, 40.0)
 
 def default_model_path(points: str | None = None) -> Path:
     """The shipped model: the best measured one, or the one of a given points backend."""
-    name = DEFAULT_MODEL if points is None else f"model_{points}.json"
+    name = f"model_{points or DEFAULT_POINTS}.json"
     return Path(str(resources.files("emrec") / "data" / name))
 
 

@@ -453,7 +453,7 @@ def taiwanese_app(taiwanese, tmp_path_factory):
     parts = taiwanese_roots(taiwanese, folder)
     model_dir = tmp_path_factory.mktemp("served")
     served = model_dir / "model.json"
-    served.write_bytes((Path(__file__).resolve().parents[1] / "emrec" / "data" / "default_model.json").read_bytes())
+    served.write_bytes((Path(__file__).resolve().parents[1] / "emrec" / "data" / "model_landmarks.json").read_bytes())
     app = create_app(served, data_roots=[folder, taiwanese])
     with TestClient(app) as c:
         yield c, parts, served
