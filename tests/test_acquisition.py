@@ -301,7 +301,7 @@ def test_face_to_input_on_a_real_face_lands_on_the_same_pixels():
 def test_a_face_the_shrunk_search_misses_is_found_by_the_retry():
     """frl_london 005: nothing at 20% scale steps on the shrunk image; the retry at the thesis's
     10% steps on a larger one finds it (6 of the 204 London faces)."""
-    img = read_image(FIXTURES / "london_005_neutral.jpg")
+    img = read_image(Path(__file__).parent / "fixtures_detection" / "london_005_neutral.jpg")
     with pytest.raises(StepError, match="no face"):
         acquire_face(img, DetectorOptions(retry=False))
     face = acquire_face(img, DetectorOptions())

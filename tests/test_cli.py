@@ -170,9 +170,11 @@ def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
     for kind in ("distances", "angles"):
         assert f"Emotion by {kind} parameters" in out
         assert re.search(rf"AU accuracy by {kind}: ROI1 \d+\.\d\d%, ROI2 \d+\.\d\d%", out)
-    assert out.count("confusion matrix (rows: true class, columns: recognised class)") == 2
+    for stage in ("fusion", "single"):  # the shipped model's stages beyond the thesis
+        assert f"Emotion by the {stage} stage" in out
+    assert out.count("confusion matrix (rows: true class, columns: recognised class)") == 4
     accuracies = re.findall(r"^accuracy (\d+\.\d\d)% \((\d+)/(\d+) images, (\d+) failed\)$", out, re.M)
-    assert len(accuracies) == 2, out
+    assert len(accuracies) == 4, out
     for pct, hits, n, failed in accuracies:
         assert int(n) == 6 and int(failed) == 0 and 0 <= int(hits) <= 6
         assert float(pct) == pytest.approx(100 * int(hits) / 6, abs=0.01)
@@ -187,17 +189,18 @@ def test_evaluate_json_and_plots(london_folder, tmp_path):
     assert proc.returncode == 0, proc.stderr
     report = json.loads(proc.stdout)
     assert report["n_images"] == 6
-    assert set(report["accuracy"]) == {"distances", "angles"}
+    assert set(report["accuracy"]) == {"distances", "angles", "fusion", "single"}
+    assert set(report["roi_accuracy"]) == {"distances", "angles"}  # the AUs come from the thesis's ROI SVMs
     for kind, acc in report["accuracy"].items():
         assert 0.0 <= acc <= 1.0
-        for roi_acc in report["roi_accuracy"][kind].values():
+        for roi_acc in report["roi_accuracy"].get(kind, {}).values():
             assert 0.0 <= roi_acc <= 1.0
         matrix = np.array(report["evaluations"][kind]["matrix"])
         assert matrix.sum() == 6
         assert matrix.trace() == pytest.approx(acc * 6)
     assert report["failures"] == [] and report["unlabelled"] == []
     pngs = sorted(p.name for p in plots.glob("*.png"))
-    assert pngs == ["confusion_angles.png", "confusion_distances.png", "roc.png"]
+    assert pngs == ["confusion_angles.png", "confusion_distances.png", "confusion_fusion.png", "confusion_single.png", "roc.png"]
     for p in plots.glob("*.png"):
         img = cv2.imread(str(p))
         assert img is not None and min(img.shape[:2]) > 100
@@ -210,7 +213,7 @@ def test_evaluate_scores_a_broken_image_as_failed_and_names_it(london_folder):
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr
     assert f"{broken}: read image failed:" in proc.stderr
-    assert len(re.findall(r"^accuracy .*\(\d+/7 images, 1 failed\)$", proc.stdout, re.M)) == 2
+    assert len(re.findall(r"^accuracy .*\(\d+/7 images, 1 failed\)$", proc.stdout, re.M)) == 4
     proc = run("evaluate", london_folder, "-q", "--json")
     report = json.loads(proc.stdout)
     assert report["n_images"] == 7

@@ -328,7 +328,9 @@ def iter_chunk_rows(
     idles while another finishes a long last chunk.
 
     A chunk whose task failed (its worker died, e.g. a crash in native code) is split into
-    one-image tasks; an image whose own task fails gets an error row of step "worker".
+    one-image tasks. An image whose own task fails runs once more, alone on the cluster (it may
+    only have been on the worker another image killed); failing again, it gets an error row of
+    step "worker".
     """
     from distributed import as_completed
 
@@ -337,12 +339,16 @@ def iter_chunk_rows(
     run = uuid.uuid4().hex[:8]
     remaining = list(reversed(files))  # pop() from the end takes the files in input order
     singles: list[str] = []  # files of a failed chunk, retried one per task
+    suspects: list[str] = []  # files whose one-image task failed once: run again, alone
+    retried: set[str] = set()
     chunk_of: dict[Any, list[str]] = {}
     seq = 0
 
     def submit(threads: int):
         nonlocal seq
-        if singles:
+        if suspects:
+            chunk = [suspects.pop()]
+        elif singles:
             chunk = [singles.pop()]
         else:
             size = max(1, min(chunk_size, -(-len(remaining) // (TASKS_PER_THREAD * threads))))
@@ -355,6 +361,10 @@ def iter_chunk_rows(
     def fill(futures) -> None:
         threads = max(_threads(client), 1)
         window = max_in_flight or TASKS_PER_THREAD * threads
+        if suspects:  # after everything in flight, one at a time
+            if not chunk_of:
+                futures.add(submit(threads))
+            return
         while (remaining or singles) and len(chunk_of) < window:
             futures.add(submit(threads))
 
@@ -368,6 +378,10 @@ def iter_chunk_rows(
             if len(chunk) > 1:
                 log.warning("a task of %d images failed (%s); retrying them one by one", len(chunk), exc)
                 singles.extend(reversed(chunk))
+                rows = None
+            elif chunk[0] not in retried:
+                retried.add(chunk[0])
+                suspects.append(chunk[0])
                 rows = None
             else:
                 rows = [error_row(chunk[0], STEP_WORKER, f"the task failed: {type(exc).__name__}: {exc}")]
