@@ -44,6 +44,12 @@ MIDDLE_TOLERANCE = 2
 #: this many of its widths above or below (the lids of an open eye, the lips of an open mouth
 #: reach ~0.7 widths); not in the thesis, which takes the whole zone (see contours._component).
 DOMINANT_REACH = 0.5
+#: A brow or eye piece that keeps clear of its zone's border must be this share of the face width
+#: wide to be the feature (an eye is ~16%, a brow ~20%); where none is, the pieces reaching the
+#: border are used without their points within BORDER_TRIM (share of the face width) of it
+#: (contours._component). Not in the thesis, which takes the whole zone.
+COMPONENT_MIN_WIDTH = 0.07
+BORDER_TRIM = 0.03
 #: The lip line is searched within this share of the face width either side of the centre (the
 #: mouth corners lie at ~0.33 / 0.66 of the width), and the nose / mouth line lies at least
 #: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth).

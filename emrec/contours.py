@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from .constants import (
-    COMPONENT_MIN_POINTS, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
+    BORDER_TRIM, COMPONENT_MIN_POINTS, COMPONENT_MIN_WIDTH, FACE_WIDTH, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
     PERMITTED_SHARE, WRINKLE_MIN_POINTS,
 )
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
@@ -220,7 +220,20 @@ def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions)
         return np.vstack(pieces), frozenset(sources)
     zone = regions.components[name]
     boxes = [_box(p) for p in pieces]
-    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)] or list(range(len(pieces)))
+    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)]
+    if not inner or max(boxes[i][2] - boxes[i][0] for i in inner) < COMPONENT_MIN_WIDTH * FACE_WIDTH:
+        # No piece inside the zone is wide enough to be the feature: the brow or eye itself runs
+        # to the border (a brow joined to the frown lines at the centre, lid creases of a
+        # squinting eye running out to the face outline, section 6.2.3). Drop only the points
+        # near the border, where the outline, the nose bridge and the frown lie, and keep the rest
+        # of every piece; the widest remainder is then the feature.
+        trimmed = _trimmed(name, pieces, zone)
+        if any(len(p) for p in trimmed):
+            keep_src = [(s, p) for s, p in zip(sources, trimmed) if len(p)]
+            sources, pieces = [s for s, _ in keep_src], [p for _, p in keep_src]
+            boxes = [_box(p) for p in pieces]
+            inner = list(range(len(pieces)))
+    inner = inner or list(range(len(pieces)))
     main = max(inner, key=lambda i: boxes[i][2] - boxes[i][0])
     x0, y0, x1, y1 = boxes[main]
     reach = DOMINANT_REACH * (x1 - x0)
@@ -229,6 +242,19 @@ def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions)
         if boxes[i][0] <= x1 and boxes[i][2] >= x0 and boxes[i][1] <= y1 + reach and boxes[i][3] >= y0 - reach
     ]
     return np.vstack([pieces[i] for i in keep]), frozenset(sources[i] for i in keep)
+
+
+def _trimmed(name: str, pieces: list[np.ndarray], zone: Rect) -> list[np.ndarray]:
+    """The pieces without their points within BORDER_TRIM of the zone's sides (and of a brow
+    zone's top): what _touches_outer tests, as a margin to cut off rather than a reason to drop."""
+    m = BORDER_TRIM * FACE_WIDTH
+    out = []
+    for p in pieces:
+        ok = (p[:, 0] > zone.x + m) & (p[:, 0] < zone.x1 - m)
+        if name.endswith("brow"):
+            ok &= p[:, 1] > zone.y + m
+        out.append(p[ok])
+    return out
 
 
 def _shifted(zone: Rect, dy: float) -> Rect:

@@ -117,3 +117,18 @@ def test_edge_map_closes_small_gaps():
     img[20:40, 20:40] = 30
     edges = edge_map(img)
     assert edges[20:41, 19:42].any() and not edges[:10].any()
+
+
+def test_an_eye_running_into_the_nose_bridge_is_trimmed_not_dropped():
+    # A squinting eye's lid line joined to the nose bridge reaches the centre line; beside it only
+    # a fragment keeps clear of the border. The eye is the line without its points near the border.
+    from emrec.constants import BORDER_TRIM, FACE_WIDTH
+    from emrec.contours import _component
+    from emrec.regions import REGIONS
+
+    zone = REGIONS.components["right_eye"]
+    line = np.array([(x, 115) for x in range(60, int(zone.x1) + 1)], dtype=np.int32)
+    fragment = np.array([(90, 125), (91, 125), (92, 126)], dtype=np.int32)
+    points, sources = _component("right_eye", [(0, line), (1, fragment)], REGIONS)
+    assert 0 in sources
+    assert points[:, 0].min() == 60 and points[:, 0].max() < zone.x1 - BORDER_TRIM * FACE_WIDTH
