@@ -257,6 +257,24 @@ def _trimmed(name: str, pieces: list[np.ndarray], zone: Rect) -> list[np.ndarray
     return out
 
 
+def _components(
+    contours: dict[str, list[np.ndarray]], candidates: dict[str, tuple[np.ndarray, ...]], regions: Regions
+) -> dict[str, tuple[np.ndarray, frozenset[int]]]:
+    """Every component from the used contours (indices into contours[roi]) of each ROI, split
+    point by point at the half-height and centre lines into brows / eyes or nose / mouth
+    (Figures 5.6, 5.7)."""
+    parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
+    for roi, (pts, sizes, starts, used) in candidates.items():
+        found = contours[roi]
+        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
+            inside = regions.components[name].contains(pts)
+            for i in used:
+                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
+                if len(piece):
+                    parts[name].append((int(i), piece))
+    return {name: _component(name, p, regions) for name, p in parts.items()}
+
+
 def _shifted(zone: Rect, dy: float) -> Rect:
     return Rect(zone.x, zone.y - dy, zone.w, zone.h)
 
@@ -274,10 +292,11 @@ def detect_contours(
     edges = {
         roi: edge_map(pixels, options, _shifted(regions.permitted[roi], offset)) for roi, (pixels, offset) in rois.items()
     }
+    fixed = regions
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
-    components: dict[str, list[np.ndarray]] = {name: [] for name in regions.components}
+    candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
         found = contours[roi] = find_contours(edges[roi], offset)
         if not found:
@@ -308,14 +327,16 @@ def detect_contours(
         # Components: permitted contours of over nine points, split point by point at the
         # half-height and centre lines into brows / eyes or nose / mouth (Figures 5.6, 5.7).
         used = np.flatnonzero(is_permitted & ~is_wrinkle & (sizes > COMPONENT_MIN_POINTS))
-        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-            zone = regions.components[name]
-            inside = zone.contains(pts)
-            for i in used:
-                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
-                if len(piece):
-                    components[name].append((int(i), piece))
-    built = {name: _component(name, parts, regions) for name, parts in components.items()}
+        candidates[roi] = (pts, sizes, starts, used)
+    built = _components(contours, candidates, regions)
+    if adaptive and regions.brow_eye_y != fixed.brow_eye_y and any(
+        len(built[b][0]) == 0 or np.ptp(built[b][0][:, 0]) < COMPONENT_MIN_WIDTH * FACE_WIDTH for b in ("right_brow", "left_brow")
+    ):
+        # A brow missing above the adapted line: where brows and eyes nearly touch (lowered
+        # brows) the clearest gap is the forehead's above the brows, which puts them among the
+        # eyes. The thesis's half-zone line (Figure 5.5) is then used for this face.
+        regions = regions.with_lines(fixed.brow_eye_y, regions.nose_mouth_y)
+        built = _components(contours, candidates, regions)
     merged = {name: pts for name, (pts, _) in built.items()}
     sources = {name: src for name, (_, src) in built.items()}
     return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions, sources)
