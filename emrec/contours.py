@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 
 from .constants import (
-    COMPONENT_MIN_POINTS, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
+    BORDER_TRIM, COMPONENT_MIN_POINTS, COMPONENT_MIN_WIDTH, FACE_WIDTH, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
     PERMITTED_SHARE, WRINKLE_MIN_POINTS,
 )
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
@@ -220,7 +220,20 @@ def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions)
         return np.vstack(pieces), frozenset(sources)
     zone = regions.components[name]
     boxes = [_box(p) for p in pieces]
-    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)] or list(range(len(pieces)))
+    inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)]
+    if not inner or max(boxes[i][2] - boxes[i][0] for i in inner) < COMPONENT_MIN_WIDTH * FACE_WIDTH:
+        # No piece inside the zone is wide enough to be the feature: the brow or eye itself runs
+        # to the border (a brow joined to the frown lines at the centre, lid creases of a
+        # squinting eye running out to the face outline, section 6.2.3). Drop only the points
+        # near the border, where the outline, the nose bridge and the frown lie, and keep the rest
+        # of every piece; the widest remainder is then the feature.
+        trimmed = _trimmed(name, pieces, zone)
+        if any(len(p) for p in trimmed):
+            keep_src = [(s, p) for s, p in zip(sources, trimmed) if len(p)]
+            sources, pieces = [s for s, _ in keep_src], [p for _, p in keep_src]
+            boxes = [_box(p) for p in pieces]
+            inner = list(range(len(pieces)))
+    inner = inner or list(range(len(pieces)))
     main = max(inner, key=lambda i: boxes[i][2] - boxes[i][0])
     x0, y0, x1, y1 = boxes[main]
     reach = DOMINANT_REACH * (x1 - x0)
@@ -229,6 +242,37 @@ def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions)
         if boxes[i][0] <= x1 and boxes[i][2] >= x0 and boxes[i][1] <= y1 + reach and boxes[i][3] >= y0 - reach
     ]
     return np.vstack([pieces[i] for i in keep]), frozenset(sources[i] for i in keep)
+
+
+def _trimmed(name: str, pieces: list[np.ndarray], zone: Rect) -> list[np.ndarray]:
+    """The pieces without their points within BORDER_TRIM of the zone's sides (and of a brow
+    zone's top): what _touches_outer tests, as a margin to cut off rather than a reason to drop."""
+    m = BORDER_TRIM * FACE_WIDTH
+    out = []
+    for p in pieces:
+        ok = (p[:, 0] > zone.x + m) & (p[:, 0] < zone.x1 - m)
+        if name.endswith("brow"):
+            ok &= p[:, 1] > zone.y + m
+        out.append(p[ok])
+    return out
+
+
+def _components(
+    contours: dict[str, list[np.ndarray]], candidates: dict[str, tuple[np.ndarray, ...]], regions: Regions
+) -> dict[str, tuple[np.ndarray, frozenset[int]]]:
+    """Every component from the used contours (indices into contours[roi]) of each ROI, split
+    point by point at the half-height and centre lines into brows / eyes or nose / mouth
+    (Figures 5.6, 5.7)."""
+    parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
+    for roi, (pts, sizes, starts, used) in candidates.items():
+        found = contours[roi]
+        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
+            inside = regions.components[name].contains(pts)
+            for i in used:
+                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
+                if len(piece):
+                    parts[name].append((int(i), piece))
+    return {name: _component(name, p, regions) for name, p in parts.items()}
 
 
 def _shifted(zone: Rect, dy: float) -> Rect:
@@ -248,10 +292,11 @@ def detect_contours(
     edges = {
         roi: edge_map(pixels, options, _shifted(regions.permitted[roi], offset)) for roi, (pixels, offset) in rois.items()
     }
+    fixed = regions
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
-    components: dict[str, list[np.ndarray]] = {name: [] for name in regions.components}
+    candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
         found = contours[roi] = find_contours(edges[roi], offset)
         if not found:
@@ -282,14 +327,16 @@ def detect_contours(
         # Components: permitted contours of over nine points, split point by point at the
         # half-height and centre lines into brows / eyes or nose / mouth (Figures 5.6, 5.7).
         used = np.flatnonzero(is_permitted & ~is_wrinkle & (sizes > COMPONENT_MIN_POINTS))
-        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-            zone = regions.components[name]
-            inside = zone.contains(pts)
-            for i in used:
-                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
-                if len(piece):
-                    components[name].append((int(i), piece))
-    built = {name: _component(name, parts, regions) for name, parts in components.items()}
+        candidates[roi] = (pts, sizes, starts, used)
+    built = _components(contours, candidates, regions)
+    if adaptive and regions.brow_eye_y != fixed.brow_eye_y and any(
+        len(built[b][0]) == 0 or np.ptp(built[b][0][:, 0]) < COMPONENT_MIN_WIDTH * FACE_WIDTH for b in ("right_brow", "left_brow")
+    ):
+        # A brow missing above the adapted line: where brows and eyes nearly touch (lowered
+        # brows) the clearest gap is the forehead's above the brows, which puts them among the
+        # eyes. The thesis's half-zone line (Figure 5.5) is then used for this face.
+        regions = regions.with_lines(fixed.brow_eye_y, regions.nose_mouth_y)
+        built = _components(contours, candidates, regions)
     merged = {name: pts for name, (pts, _) in built.items()}
     sources = {name: src for name, (_, src) in built.items()}
     return ContourResult(edges, contours, permitted, merged, wrinkle_contours, wrinkles, regions, sources)
