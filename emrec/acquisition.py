@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import os
 import threading
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
+from typing import Callable
 
 import cv2
 import numpy as np
@@ -65,6 +66,37 @@ class DetectorOptions:
         return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None)
 
 
+class _Deferred:
+    """A Face field that may be given as a zero-argument function, called on first use (and kept).
+
+    The aligned pass (recognizer._aligned) makes a second Face and the first one's 270x300 face
+    is then never looked at, nor is an aligned frame by the landmark backend (its landmarks are
+    turned with the face, not searched again): deferring them saves a resize and a warp of a
+    ~700 px square per image (~1.4 ms of a 1024x681 one). A dataclass field of descriptor type
+    (see the dataclasses docs): __init__ sets it through __set__.
+    """
+
+    def __init__(self, default=AttributeError):
+        self.default = default
+
+    def __set_name__(self, owner, name):
+        self.key = "_deferred_" + name
+
+    def __get__(self, obj, objtype=None):
+        if obj is None:  # the class's own lookup: the field's default, or none (AttributeError)
+            if self.default is AttributeError:
+                raise AttributeError(self.key)
+            return self.default
+        value = obj.__dict__[self.key]
+        if callable(value):
+            value = value()
+            obj.__dict__[self.key] = value
+        return value
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.key] = value
+
+
 @dataclass(frozen=True)
 class Face:
     """The normalised face and where it came from.
@@ -79,24 +111,28 @@ class Face:
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     detected : every face the detector found, as input-pixel boxes, largest first.
     input_greys : the input's grey and equalised grey images (for a second, aligned pass).
+    grey and frame may be given as zero-argument functions: they are made on first use
+    (_Deferred). dataclasses.replace reads every field, and so makes them.
     """
 
     box: Box
     extended_box: Box
     faces: tuple[Box, ...]
-    grey: np.ndarray
-    frame: np.ndarray | None = None
+    grey: np.ndarray = _Deferred()
+    frame: np.ndarray | None = _Deferred(None)
     rotation: float = 0.0
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
     input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
+    def __getstate__(self) -> dict:
+        # Deferred fields are made before pickling or copying (a function may not pickle).
+        self.grey, self.frame  # noqa: B018
+        return dict(self.__dict__)
+
     def input_box(self, box: Box | None = None) -> Box:
         """A box of the frame (default: the face's box) as an axis-aligned box of input pixels."""
-        c = self.box_corners(box or self.box)
-        x0, y0 = np.floor(c.min(axis=0)).astype(int)
-        x1, y1 = np.ceil(c.max(axis=0)).astype(int)
-        return Box(int(x0), int(y0), int(x1 - x0), int(y1 - y0))
+        return _input_box(self.frame_to_input, box or self.box)
 
     def to_frame(self, points: np.ndarray) -> np.ndarray:
         """Map (N, 2) points of the 270x300 face to frame pixels."""
@@ -127,11 +163,22 @@ class Face:
 
     def box_corners(self, box: Box | None = None) -> np.ndarray:
         """The four corners of a box of the frame (default: the extended box) in input pixels."""
-        b = box or self.extended_box
-        corners = np.array([[b.x, b.y], [b.x + b.w, b.y], [b.x + b.w, b.y + b.h], [b.x, b.y + b.h]], dtype=np.float64)
-        if self.frame_to_input is None:
-            return corners
-        return corners @ self.frame_to_input[:, :2].T + self.frame_to_input[:, 2]
+        return _box_corners(self.frame_to_input, box or self.extended_box)
+
+
+def _box_corners(frame_to_input: np.ndarray | None, b: Box) -> np.ndarray:
+    corners = np.array([[b.x, b.y], [b.x + b.w, b.y], [b.x + b.w, b.y + b.h], [b.x, b.y + b.h]], dtype=np.float64)
+    if frame_to_input is None:
+        return corners
+    return corners @ frame_to_input[:, :2].T + frame_to_input[:, 2]
+
+
+def _input_box(frame_to_input: np.ndarray | None, box: Box) -> Box:
+    """Face.input_box of a box of a frame that maps to the input by frame_to_input."""
+    c = _box_corners(frame_to_input, box)
+    x0, y0 = np.floor(c.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(c.max(axis=0)).astype(int)
+    return Box(int(x0), int(y0), int(x1 - x0), int(y1 - y0))
 
 
 _local = threading.local()
@@ -217,14 +264,19 @@ def crop_padded(image: np.ndarray, box: Box) -> np.ndarray:
     return crop
 
 
-def normalise(grey: np.ndarray, box: Box) -> np.ndarray:
-    """The face resized to 270x300 with OpenCV's scaling function (section 5.2.1)."""
+def check_normalisable(box: Box) -> None:
+    """StepError (normalisation) where the box is too small for the 270x300 normalisation."""
     if min(box.w, box.h) < MIN_FACE_SIZE:
         raise StepError(
             STEP_NORMALISATION,
             f"face of {box.w}x{box.h} px is too small for the {FACE_WIDTH}x{FACE_HEIGHT} normalisation "
             f"(at least {MIN_FACE_SIZE} px needed)",
         )
+
+
+def normalise(grey: np.ndarray, box: Box) -> np.ndarray:
+    """The face resized to 270x300 with OpenCV's scaling function (section 5.2.1)."""
+    check_normalisable(box)
     crop = crop_padded(grey, box)
     interpolation = cv2.INTER_AREA if crop.shape[1] > FACE_WIDTH else cv2.INTER_LINEAR
     return cv2.resize(crop, (FACE_WIDTH, FACE_HEIGHT), interpolation=interpolation)
@@ -237,6 +289,7 @@ def acquire_face(
     centre: tuple[float, float] | None = None,
     box: Box | None = None,
     greys: tuple[np.ndarray, np.ndarray] | None = None,
+    detected: tuple[Box, ...] | None = None,
 ) -> Face:
     """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions.
 
@@ -245,6 +298,10 @@ def acquire_face(
     box : the face's box in the (rotated) frame, known already: no detection is run. Rotating
         about the face's centre leaves that centre, and so the box, where it was.
     greys : the input's grey and equalised grey images, where already made (a second pass).
+    detected : Face.detected where known already (a second pass keeps the first pass's).
+
+    The 270x300 face (Face.grey) and, where turned, the frame are made on first use; a face too
+    small for the normalisation raises here all the same.
     """
     # Equalised over the whole input in every case, so that an aligned face is normalised from
     # the same grey values as an upright one.
@@ -255,6 +312,8 @@ def acquire_face(
         raw, grey = greys
     input_greys = (raw, grey)
     frame_to_input = None
+    frame: np.ndarray | Callable[[], np.ndarray] = raw
+    face_grey: Callable[[], np.ndarray] | None = None
     if rotation:
         h, w = raw.shape
         c = centre or (w / 2.0, h / 2.0)
@@ -269,8 +328,14 @@ def acquire_face(
             to_frame[:, 2] -= (ox, oy)
             box = Box(int(round(box.x - ox)), int(round(box.y - oy)), box.w, box.h)
             size = (side, side)
-        raw = cv2.warpAffine(raw, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            frame = _warp_later(raw, to_frame, size)
+            # The equalised grey is needed only under the extended box, the part normalise
+            # crops: warped there alone (a third of the square), the same pixels.
+            eb = extend_to_chin(box)
+            face_grey = _warp_face_later(grey, to_frame, eb)
+        else:
+            frame = cv2.warpAffine(raw, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
     if box is None:
         faces = detect_faces(grey, options)
@@ -278,6 +343,28 @@ def acquire_face(
     else:
         faces = [box]
     extended = extend_to_chin(box)
-    face = Face(box=box, extended_box=extended, faces=tuple(faces), grey=normalise(grey, extended),
-                frame=raw, rotation=float(rotation), frame_to_input=frame_to_input, input_greys=input_greys)
-    return replace(face, detected=tuple(face.input_box(f) for f in faces))
+    check_normalisable(extended)
+    if face_grey is None:
+        def face_grey(grey=grey, extended=extended):
+            return normalise(grey, extended)
+    if detected is None:
+        detected = tuple(_input_box(frame_to_input, f) for f in faces)
+    return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
+                rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
+                input_greys=input_greys)
+
+
+def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:
+    return lambda: cv2.warpAffine(image, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def _warp_face_later(grey: np.ndarray, to_frame: np.ndarray, extended: Box) -> Callable[[], np.ndarray]:
+    """normalise(warp(grey), extended) from a warp of the extended box's pixels only: the frame
+    shifted so that the box starts at (0, 0)."""
+    def face_grey() -> np.ndarray:
+        m = to_frame.copy()
+        m[:, 2] -= (extended.x, extended.y)
+        part = cv2.warpAffine(grey, m, (extended.w, extended.h), flags=cv2.INTER_LINEAR,
+                              borderMode=cv2.BORDER_REPLICATE)
+        return normalise(part, Box(0, 0, extended.w, extended.h))
+    return face_grey

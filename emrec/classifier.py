@@ -15,9 +15,13 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+import sklearn
 from sklearn.exceptions import FitFailedWarning
+from sklearn.linear_model._base import LinearClassifierMixin
 from sklearn.model_selection import GridSearchCV, StratifiedGroupKFold, StratifiedKFold
+from sklearn.preprocessing import StandardScaler
 from sklearn.svm import SVC
+from sklearn.svm import _libsvm
 
 from .constants import C_GRID, CV_FOLDS, GAMMA_GRID
 from .errors import DatasetError
@@ -58,14 +62,22 @@ class TrainedSVM:
 
         For an SVC, LibSVM's one-vs-one values turned into scikit-learn's one-vs-rest ones
         (votes plus a confidence below one) by ovo_to_ovr, whose matrix products take a tenth of
-        the time of scikit-learn's loop over class pairs (0.35 ms per call, four calls per face).
+        the time of scikit-learn's loop over class pairs (0.35 ms per call, four calls per face);
+        the one-vs-one values come from LibSVM without scikit-learn's input checks (_ovo_values).
         """
         X = np.atleast_2d(X)
         if isinstance(self.svc, SVC) and len(self.svc.classes_) > 2:
             if self._ovo is None:  # the fitted SVC giving raw one-vs-one values (a shallow copy)
                 self._ovo = copy.copy(self.svc)
                 self._ovo.decision_function_shape = "ovo"
-            return ovo_to_ovr(self._ovo.decision_function(X), len(self.svc.classes_))
+            return ovo_to_ovr(_ovo_values(self._ovo, X), len(self.svc.classes_))
+        linear = _scaled_linear(self.svc, X)
+        if linear is not None:
+            return linear.reshape(len(X), -1)
+        if np.issubdtype(X.dtype, np.number) and np.isfinite(X).all():
+            # Checked here once: scikit-learn's check of every step of a pipeline is skipped.
+            with sklearn.config_context(assume_finite=True):
+                return self.svc.decision_function(X).reshape(len(X), -1)
         return self.svc.decision_function(X).reshape(len(X), -1)
 
     def info(self) -> dict:
@@ -74,6 +86,66 @@ class TrainedSVM:
                 "support_vectors": int(self.svc.support_vectors_.shape[0]) if hasattr(self.svc, "support_vectors_") else None}
 
 
+
+
+def _scaled_linear(model, X: np.ndarray) -> np.ndarray | None:
+    """decision_function of a Pipeline([StandardScaler, a linear classifier]) (the fusion and
+    single stages of emrec.emotion) computed as those two do it, (X - mean) / scale @ coef.T +
+    intercept, without their input checks (~0.1 ms a step on one row); None where the model is
+    not such a pipeline or X not a finite numeric matrix of its width (scikit-learn then)."""
+    steps = getattr(model, "steps", None)
+    if not steps or len(steps) != 2:
+        return None
+    scaler, clf = steps[0][1], steps[1][1]
+    if type(scaler) is not StandardScaler or not isinstance(clf, LinearClassifierMixin):
+        return None
+    coef, intercept = getattr(clf, "coef_", None), getattr(clf, "intercept_", None)
+    if (coef is None or intercept is None or X.ndim != 2 or not np.issubdtype(X.dtype, np.number)
+            or X.shape[1] != coef.shape[1] or getattr(scaler, "n_features_in_", None) != X.shape[1]):
+        return None
+    X = np.array(X, dtype=np.float64)
+    if not np.isfinite(X).all():
+        return None
+    if scaler.with_mean:
+        X -= scaler.mean_
+    if scaler.with_std:
+        X /= scaler.scale_
+    scores = X @ coef.T + intercept
+    return scores.reshape(-1) if scores.shape[1] == 1 else scores
+
+
+def _ovo_values(svc: SVC, X: np.ndarray) -> np.ndarray:
+    """svc.decision_function(X) of a fitted SVC of more than two classes with
+    decision_function_shape="ovo" (no sign flip), by LibSVM's own call where it can.
+
+    scikit-learn's checks of the input (feature names, data frames, dtype, finiteness) take 0.2 ms
+    of a 0.04 ms call; a face is four such calls of one row. Here the input is checked for what
+    LibSVM needs (a C-ordered float64 matrix of the fitted width, finite values), then given to
+    the function scikit-learn's _dense_decision_function calls, with the same arguments. Anything
+    else (a sparse or callable-kernel SVC, another scikit-learn whose private names differ, an
+    input that fails the checks) goes through scikit-learn's decision_function, which raises its
+    errors as before.
+    """
+    try:
+        ok = (not svc._sparse and isinstance(svc.kernel, str) and svc.kernel != "precomputed"
+              and X.ndim == 2 and X.shape[1] == svc.shape_fit_[1] and np.issubdtype(X.dtype, np.number))
+        if ok:
+            X = np.ascontiguousarray(X, dtype=np.float64)
+            ok = bool(np.isfinite(X).all())
+        if ok:
+            return _libsvm.decision_function(
+                X, svc.support_, svc.support_vectors_, svc._n_support, svc._dual_coef_, svc._intercept_,
+                svc._probA, svc._probB, svm_type=_LIBSVM_IMPL.index(svc._impl), kernel=svc.kernel,
+                degree=svc.degree, cache_size=svc.cache_size, coef0=svc.coef0, gamma=svc._gamma)
+    except (AttributeError, TypeError, ValueError):
+        pass
+    return svc.decision_function(X)
+
+
+try:  # LibSVM's svm types in the order of its svm_type argument
+    from sklearn.svm._base import LIBSVM_IMPL as _LIBSVM_IMPL
+except ImportError:  # pragma: no cover - another scikit-learn: _ovo_values falls back
+    _LIBSVM_IMPL = []
 
 
 @functools.lru_cache(maxsize=8)

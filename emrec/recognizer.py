@@ -314,8 +314,7 @@ class Recognizer:
         timings: dict[str, float] = {}
         t = time.perf_counter()
         detection = first.detection
-        face = self._acquire_turned(first.image, detection, box, detection.rotation)
-        face = replace(face, detected=detection.detected)
+        face = self._acquire_turned(first.image, detection, box, detection.rotation, detected=detection.detected)
         timings["face_acquisition"] = _ms(t)
         face, contours, points, landmarks = self._features(first.image, face, timings)
         parameters = self._parameters(face, points, contours, landmarks, timings)
@@ -379,10 +378,16 @@ class Recognizer:
             points = landmark_points_from(face, face.to_face(face.input_to_frame(marks)))
             timings["feature_points"] += _ms(t)
             t = time.perf_counter()
+            face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
+            timings["face_acquisition"] += _ms(t)
+            t = time.perf_counter()
             # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
             contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
+        t = time.perf_counter()
+        face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
+        timings["face_acquisition"] += _ms(t)
         t = time.perf_counter()
         contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
         timings["contours"] = _ms(t)
@@ -393,6 +398,9 @@ class Recognizer:
             eyes = face.to_input(np.vstack([(points["3.12"] + points["3.8"]) / 2, (points["3.11"] + points["3.7"]) / 2]))
             aligned = self._aligned(img, face, *eyes)
             if aligned is not None:
+                t = time.perf_counter()
+                aligned.grey  # noqa: B018  (as above)
+                timings["face_acquisition"] += _ms(t)
                 try:
                     t = time.perf_counter()
                     aligned_contours = detect_contours(aligned.grey, options=self.edges, adaptive=self.adaptive_lines)
@@ -410,18 +418,22 @@ class Recognizer:
         angle = float(np.degrees(np.arctan2(d[1], d[0])))
         if abs(angle) < ALIGN_MIN_DEGREES:
             return None
-        return replace(self._acquire_turned(img, face, face.box, angle), detected=face.detected)
+        # detected passed on rather than by dataclasses.replace, which would make the deferred
+        # fields of the Face (its frame, which nothing reads here; acquire_face).
+        return self._acquire_turned(img, face, face.box, angle, detected=face.detected)
 
-    def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float) -> Face:
+    def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float,
+                        detected: tuple[Box, ...] | None = None) -> Face:
         """The face of `box` (pixels of frame_face's frame) normalised from the input turned by
         `rotation` degrees about the box's centre; no detection. Turning about the box's centre
-        leaves it there, so the box keeps its size and is centred on the same input pixel."""
+        leaves it there, so the box keeps its size and is centred on the same input pixel.
+        detected : the Face's detected (default: the box alone)."""
         if not rotation:
-            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys)
+            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys, detected=detected)
         centre = frame_face.box_corners(box).mean(axis=0)
         turned = Box(int(round(centre[0] - box.w / 2)), int(round(centre[1] - box.h / 2)), box.w, box.h)
         return acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
-                            box=turned, greys=frame_face.input_greys)
+                            box=turned, greys=frame_face.input_greys, detected=detected)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.

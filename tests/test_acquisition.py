@@ -307,3 +307,40 @@ def test_a_face_the_shrunk_search_misses_is_found_by_the_retry():
     face = acquire_face(img, DetectorOptions())
     assert 0.25 * 600 < face.box.w < 0.6 * 600
     assert 150 < face.box.x + face.box.w / 2 < 450
+
+
+def test_a_turned_face_is_the_square_warp_normalised_made_when_first_used():
+    """The aligned pass warps the extended box's pixels only, and later: the same 270x300 face as
+    the warp of the 1.7-side square about the face, normalised; the frame is that square."""
+    import copy
+    import pickle
+
+    img = read_image(ALL_FIXTURES[0])
+    first = acquire_face(img)
+    c = first.box_corners(first.box).mean(axis=0)
+    b = first.box
+    turned = Box(int(round(c[0] - b.w / 2)), int(round(c[1] - b.h / 2)), b.w, b.h)
+    face = acquire_face(img, rotation=7.0, centre=(float(c[0]), float(c[1])), box=turned, greys=first.input_greys,
+                        detected=first.detected)
+    assert face.detected == first.detected
+    assert callable(face.__dict__["_deferred_grey"]) and callable(face.__dict__["_deferred_frame"])
+    raw, grey = first.input_greys
+    side = int(1.7 * max(b.w, b.h))
+    to_frame = cv2.getRotationMatrix2D((float(c[0]), float(c[1])), 7.0, 1.0)
+    to_frame[:, 2] -= (c[0] - side / 2.0, c[1] - side / 2.0)
+    square = cv2.warpAffine(grey, to_frame, (side, side), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    np.testing.assert_array_equal(face.grey, normalise(square, face.extended_box))
+    np.testing.assert_array_equal(face.frame, cv2.warpAffine(raw, to_frame, (side, side), flags=cv2.INTER_LINEAR,
+                                                             borderMode=cv2.BORDER_REPLICATE))
+    assert not callable(face.__dict__["_deferred_grey"])  # made once, kept
+    unmade = acquire_face(img, rotation=7.0, centre=(float(c[0]), float(c[1])), box=turned, greys=first.input_greys)
+    for other in (pickle.loads(pickle.dumps(unmade)), copy.deepcopy(unmade)):
+        np.testing.assert_array_equal(other.grey, face.grey)
+        np.testing.assert_array_equal(other.frame, face.frame)
+
+
+def test_a_deferred_normalisation_still_fails_at_acquisition():
+    img = read_image(ALL_FIXTURES[0])
+    with pytest.raises(StepError) as info:
+        acquire_face(img, box=Box(10, 10, MIN_FACE_SIZE - 5, MIN_FACE_SIZE - 5))
+    assert info.value.step == STEP_NORMALISATION

@@ -129,3 +129,35 @@ def test_one_vs_rest_scores_equal_scikit_learns():
     svc = SVC(C=10, gamma=0.5).fit(X, y)
     np.testing.assert_allclose(TrainedSVM(svc, 10, 0.5, "", None).scores(X[:60]), svc.decision_function(X[:60]), atol=1e-12)
     assert svc.decision_function_shape == "ovr", "the model's own SVC is left as it was"
+
+
+def test_scores_without_scikit_learns_checks_are_scikit_learns():
+    """TrainedSVM.scores calls LibSVM (and computes scaled linear pipelines) directly: the same
+    values as scikit-learn's decision_function, and its errors where the input is wrong."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import LinearSVC
+
+    from emrec.classifier import TrainedSVM, ovo_to_ovr
+
+    X, y, _ = _blobs(classes=(0, 6, 125, 7))
+    rng = np.random.default_rng(1)
+    Q = rng.normal(1.0, 1.0, size=(9, 3))
+    svm = train_svm(X, y, fixed=(62.5, 0.5))
+    ovo = svm.svc.decision_function(Q)  # ovr, as scikit-learn transforms it
+    np.testing.assert_allclose(svm.scores(Q), ovo, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(svm.predict_with_scores(Q)[0], svm.predict(Q))
+    raw = svm._ovo.decision_function(Q)
+    np.testing.assert_array_equal(svm.scores(Q), ovo_to_ovr(raw, 4))
+    with pytest.raises(ValueError):
+        svm.scores(np.array([[1.0, np.nan, 0.0]]))
+    with pytest.raises(ValueError):
+        svm.scores(np.ones((1, 4)))
+    for clf in (LogisticRegression(max_iter=1000), LinearSVC()):
+        pipe = Pipeline([("scale", StandardScaler()), ("clf", clf)]).fit(X, y)
+        t = TrainedSVM(pipe, 1.0, 0.0, "fixed", None)
+        np.testing.assert_allclose(t.scores(Q), pipe.decision_function(Q), rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(t.predict_with_scores(Q)[0], pipe.predict(Q))
+        with pytest.raises(ValueError):
+            t.scores(np.array([[1.0, np.inf, 0.0]]))
