@@ -202,6 +202,16 @@ def equalised_grey(image_bgr: np.ndarray) -> np.ndarray:
     return cv2.equalizeHist(cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY))
 
 
+def input_greys(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The input's grey and equalised grey images (Face.input_greys), made once per input.
+
+    Equalised over the whole input in every case, so that an aligned face is normalised from
+    the same grey values as an upright one (and each rotation of the search from the same ones).
+    """
+    raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
+    return raw, cv2.equalizeHist(raw)
+
+
 def _run_cascade(grey: np.ndarray, scale: float, scale_factor: float, min_neighbors: int,
                  min_px: int, max_px: int | None = None) -> list[Box]:
     small = grey if scale == 1.0 else cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
@@ -303,14 +313,8 @@ def acquire_face(
     The 270x300 face (Face.grey) and, where turned, the frame are made on first use; a face too
     small for the normalisation raises here all the same.
     """
-    # Equalised over the whole input in every case, so that an aligned face is normalised from
-    # the same grey values as an upright one.
-    if greys is None:
-        raw = cv2.cvtColor(image_bgr, cv2.COLOR_BGR2GRAY)
-        grey = cv2.equalizeHist(raw)
-    else:
-        raw, grey = greys
-    input_greys = (raw, grey)
+    greys = input_greys(image_bgr) if greys is None else greys
+    raw, grey = greys
     frame_to_input = None
     frame: np.ndarray | Callable[[], np.ndarray] = raw
     face_grey: Callable[[], np.ndarray] | None = None
@@ -334,7 +338,8 @@ def acquire_face(
             eb = extend_to_chin(box)
             face_grey = _warp_face_later(grey, to_frame, eb)
         else:
-            frame = cv2.warpAffine(raw, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+            # The frame is read only where the face is found (and then by the landmark backend).
+            frame = _warp_later(raw, to_frame, size)
             grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
     if box is None:
@@ -351,7 +356,7 @@ def acquire_face(
         detected = tuple(_input_box(frame_to_input, f) for f in faces)
     return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
                 rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
-                input_greys=input_greys)
+                input_greys=greys)
 
 
 def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:

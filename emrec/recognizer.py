@@ -18,7 +18,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import facs
-from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin
+from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin, input_greys
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
 from .contours import ContourResult, EdgeOptions, detect_contours
@@ -335,24 +335,31 @@ class Recognizer:
     def _locate_or_search(self, img: np.ndarray, timings: dict):
         """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
         (the Haar cascade finds faces tilted up to about 25 degrees, section 6.2.2)."""
+        # Grey and equalised once for every rotation tried (each warps these, acquire_face).
+        t = time.perf_counter()
+        greys = input_greys(img)
+        timings["face_acquisition"] = _ms(t)
         try:
-            return self._locate(img, timings)
+            return self._locate(img, timings, greys=greys)
         except StepError as exc:
             if not self.align or exc.step != STEP_FACE_DETECTION:
                 raise
             for rotation in SEARCH_ROTATIONS:
                 try:
-                    return self._locate(img, timings, rotation=rotation)
+                    return self._locate(img, timings, rotation=rotation, greys=greys)
                 except StepError as again:
                     if again.step != STEP_FACE_DETECTION:
                         raise
             raise
 
-    def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0):
+    def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0,
+                greys: tuple[np.ndarray, np.ndarray] | None = None):
         """Face acquisition, then _features: (face, contours, points, landmarks or None, the detection's Face)."""
         t = time.perf_counter()
-        detection = acquire_face(img, self.detector, rotation=rotation)
-        timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
+        try:
+            detection = acquire_face(img, self.detector, rotation=rotation, greys=greys)
+        finally:  # a rotation of the search that finds no face is acquisition time too
+            timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
         return (*self._features(img, detection, timings), detection)
 
     def _features(self, img: np.ndarray, face: Face, timings: dict):
@@ -368,7 +375,10 @@ class Recognizer:
         """
         if self.points == "landmarks":
             t = time.perf_counter()
-            marks = face.to_input(face.to_face(detect_landmarks(face.frame, face.box)))
+            frame = face.frame  # made on first use where turned (acquire_face): timed as the acquisition's
+            timings["face_acquisition"] += _ms(t)
+            t = time.perf_counter()
+            marks = face.to_input(face.to_face(detect_landmarks(frame, face.box)))
             timings["feature_points"] = _ms(t)
             if self.align:
                 t = time.perf_counter()
