@@ -70,10 +70,19 @@ def detect_landmarks(grey: np.ndarray, box: Box) -> np.ndarray:
     return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
 
 
+#: MPEG4_FROM_IBUG as two index arrays in POINT_IDS order: each point is the mean of its first and
+#: second landmark (the same one twice where it is one landmark; (a + a) / 2 == a).
+_FIRST = np.array([MPEG4_FROM_IBUG[pid][0] for pid in POINT_IDS])
+_SECOND = np.array([MPEG4_FROM_IBUG[pid][-1] for pid in POINT_IDS])
+assert all(len(MPEG4_FROM_IBUG[pid]) <= 2 for pid in POINT_IDS)
+
+
 def mpeg4_points(landmarks_face: np.ndarray) -> FeaturePoints:
     """The 19 MPEG-4 points from 68 landmarks given in face pixels."""
-    return FeaturePoints({pid: tuple(float(v) for v in landmarks_face[list(MPEG4_FROM_IBUG[pid])].mean(axis=0))
-                          for pid in POINT_IDS})
+    # One array expression rather than 19 means (0.1 ms): the same values, a mean of one or two.
+    m = np.asarray(landmarks_face, dtype=np.float64)
+    pts = ((m[_FIRST] + m[_SECOND]) / 2).tolist()
+    return FeaturePoints({pid: (x, y) for pid, (x, y) in zip(POINT_IDS, pts)})
 
 
 def landmark_points(grey_frame: np.ndarray, face: Face) -> tuple[FeaturePoints, np.ndarray]:
