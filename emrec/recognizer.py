@@ -18,7 +18,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import facs
-from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin
+from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin, input_greys
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
 from .contours import ContourResult, EdgeOptions, detect_contours
@@ -315,8 +315,7 @@ class Recognizer:
         timings: dict[str, float] = {}
         t = time.perf_counter()
         detection = first.detection
-        face = self._acquire_turned(first.image, detection, box, detection.rotation)
-        face = replace(face, detected=detection.detected)
+        face = self._acquire_turned(first.image, detection, box, detection.rotation, detected=detection.detected)
         timings["face_acquisition"] = _ms(t)
         face, contours, points, landmarks = self._features(first.image, face, timings)
         parameters = self._parameters(face, points, contours, landmarks, timings)
@@ -337,24 +336,31 @@ class Recognizer:
     def _locate_or_search(self, img: np.ndarray, timings: dict):
         """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
         (the Haar cascade finds faces tilted up to about 25 degrees, section 6.2.2)."""
+        # Grey and equalised once for every rotation tried (each warps these, acquire_face).
+        t = time.perf_counter()
+        greys = input_greys(img)
+        timings["face_acquisition"] = _ms(t)
         try:
-            return self._locate(img, timings)
+            return self._locate(img, timings, greys=greys)
         except StepError as exc:
             if not self.align or exc.step != STEP_FACE_DETECTION:
                 raise
             for rotation in SEARCH_ROTATIONS:
                 try:
-                    return self._locate(img, timings, rotation=rotation)
+                    return self._locate(img, timings, rotation=rotation, greys=greys)
                 except StepError as again:
                     if again.step != STEP_FACE_DETECTION:
                         raise
             raise
 
-    def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0):
+    def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0,
+                greys: tuple[np.ndarray, np.ndarray] | None = None):
         """Face acquisition, then _features: (face, contours, points, landmarks or None, the detection's Face)."""
         t = time.perf_counter()
-        detection = acquire_face(img, self.detector, rotation=rotation)
-        timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
+        try:
+            detection = acquire_face(img, self.detector, rotation=rotation, greys=greys)
+        finally:  # a rotation of the search that finds no face is acquisition time too
+            timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
         return (*self._features(img, detection, timings), detection)
 
     def _features(self, img: np.ndarray, face: Face, timings: dict):
@@ -370,7 +376,10 @@ class Recognizer:
         """
         if self.points == "landmarks":
             t = time.perf_counter()
-            marks = face.to_input(face.to_face(detect_landmarks(face.frame, face.box)))
+            frame = face.frame  # made on first use where turned (acquire_face): timed as the acquisition's
+            timings["face_acquisition"] += _ms(t)
+            t = time.perf_counter()
+            marks = face.to_input(face.to_face(detect_landmarks(frame, face.box)))
             timings["feature_points"] = _ms(t)
             if self.align:
                 t = time.perf_counter()
@@ -380,10 +389,16 @@ class Recognizer:
             points = landmark_points_from(face, face.to_face(face.input_to_frame(marks)))
             timings["feature_points"] += _ms(t)
             t = time.perf_counter()
+            face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
+            timings["face_acquisition"] += _ms(t)
+            t = time.perf_counter()
             # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
             contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
+        t = time.perf_counter()
+        face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
+        timings["face_acquisition"] += _ms(t)
         t = time.perf_counter()
         contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
         timings["contours"] = _ms(t)
@@ -394,6 +409,9 @@ class Recognizer:
             eyes = face.to_input(np.vstack([(points["3.12"] + points["3.8"]) / 2, (points["3.11"] + points["3.7"]) / 2]))
             aligned = self._aligned(img, face, *eyes)
             if aligned is not None:
+                t = time.perf_counter()
+                aligned.grey  # noqa: B018  (as above)
+                timings["face_acquisition"] += _ms(t)
                 try:
                     t = time.perf_counter()
                     aligned_contours = detect_contours(aligned.grey, options=self.edges, adaptive=self.adaptive_lines)
@@ -411,18 +429,22 @@ class Recognizer:
         angle = float(np.degrees(np.arctan2(d[1], d[0])))
         if abs(angle) < ALIGN_MIN_DEGREES:
             return None
-        return replace(self._acquire_turned(img, face, face.box, angle), detected=face.detected)
+        # detected passed on rather than by dataclasses.replace, which would make the deferred
+        # fields of the Face (its frame, which nothing reads here; acquire_face).
+        return self._acquire_turned(img, face, face.box, angle, detected=face.detected)
 
-    def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float) -> Face:
+    def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float,
+                        detected: tuple[Box, ...] | None = None) -> Face:
         """The face of `box` (pixels of frame_face's frame) normalised from the input turned by
         `rotation` degrees about the box's centre; no detection. Turning about the box's centre
-        leaves it there, so the box keeps its size and is centred on the same input pixel."""
+        leaves it there, so the box keeps its size and is centred on the same input pixel.
+        detected : the Face's detected (default: the box alone)."""
         if not rotation:
-            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys)
+            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys, detected=detected)
         centre = frame_face.box_corners(box).mean(axis=0)
         turned = Box(int(round(centre[0] - box.w / 2)), int(round(centre[1] - box.h / 2)), box.w, box.h)
         return acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
-                            box=turned, greys=frame_face.input_greys)
+                            box=turned, greys=frame_face.input_greys, detected=detected)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.
