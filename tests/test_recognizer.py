@@ -39,8 +39,12 @@ def test_recognize_the_shipped_sample(recognizer):
     assert r.wrinkles.keys() == {"roi1", "roi2"}
     for stage in ("read", "face_acquisition", "contours", "feature_points", "parameters", "classification", "total"):
         assert r.timings_ms[stage] >= 0
-    # The emotion by distances is the one the scores of the emotion SVM rank first.
+    # The emotion by distances is the one the scores of the emotion SVM rank first, and the
+    # published emotion the one its stage's scores rank first (the shipped models: single).
     scores = r.scores["distances"]["emotion"]
+    assert max(scores, key=scores.get) == r.emotions["distances"]
+    assert r.emotion_stage == "single" and r.emotion == r.emotions["single"]
+    scores = r.scores["single"]["emotion"]
     assert max(scores, key=scores.get) == r.emotion
 
 
