@@ -87,10 +87,11 @@ def canonical_face(grey: np.ndarray, mpeg4: np.ndarray, points: np.ndarray | Non
     scale = CANONICAL_IOD / max(iod, 1e-6)
     offset = np.zeros(2)
     if scale < 0.7:
-        # The input area the canonical square comes from, with a margin; shrunk to ~1.2x the
-        # canonical scale (the warp does the rest).
+        # The input area the canonical square comes from: its corners lie within 0.88 sides of
+        # the eyes' centre (0.5 across, 0.72 down), 1.1 leaves room for a squeezed face's
+        # stretch; shrunk to ~1.2x the canonical scale (the warp does the rest).
         centre = src[:2].mean(axis=0)
-        half = 1.6 * CANONICAL_SIZE / scale
+        half = 1.1 * CANONICAL_SIZE / scale
         x0, y0 = np.maximum(np.floor(centre - half), 0).astype(int)
         x1, y1 = np.minimum(np.ceil(centre + half), (grey.shape[1], grey.shape[0])).astype(int)
         shrink = 1.2 * scale
