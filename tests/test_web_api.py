@@ -488,7 +488,7 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
     # Some faces of the set lose a feature point; they are left out and listed, never dropped silently.
     assert result["n_images"] + result["n_failed"] == 21 and result["n_images"] >= 14 and result["seconds"] > 0
     assert len(result["failures"]) == result["n_failed"]
-    assert set(result["svms"]) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"}
+    assert set(result["svms"]) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single"}
     assert result["model_file"] == str(served)
     # The new model is written and served; the old file is kept beside it.
     assert Path(result["previous_model_file"]).read_bytes() == old_bytes
