@@ -54,6 +54,17 @@ BORDER_TRIM = 0.03
 #: mouth corners lie at ~0.33 / 0.66 of the width), and the nose / mouth line lies at least
 #: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth).
 MOUTH_HALF_WIDTH = 0.15
+#: Eye corners (points.contour_points): outwards from the eye's middle, the last column whose lid
+#: points span at least EYE_CORNER_SPREAD rows, across gaps of up to CORNER_GAP narrower columns.
+#: A single crease or shadow line beyond the corner, traced on both sides by findContours, spans
+#: two rows. Not in the thesis (its corners are the component's extreme points); frl_london NME
+#: of the four corners 0.148 -> 0.112 (3, 4 and 6 rows alike), taiwanese failures unchanged.
+#: The same rule on the mouth made closed mouths too narrow (their lips are one line).
+#: Where the corners so found are less than CORNER_MIN_SHARE of the extreme points' width apart
+#: (the lids of a squinting eye are one line), the extreme points stay the corners.
+EYE_CORNER_SPREAD = 3
+CORNER_GAP = 3
+CORNER_MIN_SHARE = 0.5
 LIP_GAP = 12
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .constants import MIDDLE_TOLERANCE
+from .constants import CORNER_GAP, CORNER_MIN_SHARE, EYE_CORNER_SPREAD, MIDDLE_TOLERANCE
 from .contours import ContourResult
 from .errors import STEP_FEATURE_DETECTION, StepError
 
@@ -85,6 +85,40 @@ def _near_line(points: np.ndarray, y: float, reach: float) -> np.ndarray:
     return near if len(near) else points
 
 
+def _converging_extremes(points: np.ndarray, x_middle: float, min_spread: float, max_gap: int) -> tuple[np.ndarray, np.ndarray]:
+    """The corners where the two lids (or lips) meet: from x_middle outwards, the last column
+    whose points span at least min_spread rows, passing gaps of up to max_gap such columns.
+
+    Beyond the corner only one line runs on (a lid crease past the outer eye corner, shadow at the
+    nose side, the crease beyond a closed mouth's corner, section 6.2.3); findContours traces it on
+    both sides, a span of two or three rows. The corner is the mean row of its column's points.
+    """
+    xs = points[:, 0].astype(int)
+    x0 = xs.min()
+    cols = xs - x0
+    top = np.full(cols.max() + 1, np.inf)
+    bottom = np.full(cols.max() + 1, -np.inf)
+    np.minimum.at(top, cols, points[:, 1])
+    np.maximum.at(bottom, cols, points[:, 1])
+    wide = (bottom - top) >= min_spread
+    start = int(np.clip(round(x_middle) - x0, 0, len(wide) - 1))
+    ends = []
+    for step in (-1, 1):
+        last, gap, i = start, 0, start
+        while 0 <= i < len(wide) and gap <= max_gap:
+            if wide[i]:
+                last, gap = i, 0
+            else:
+                gap += 1
+            i += step
+        ends.append(last)
+    out = []
+    for c in ends:
+        ys = points[cols == c, 1]
+        out.append(np.array([float(c + x0), float(ys.mean()) if len(ys) else float(points[:, 1].mean())]))
+    return out[0], out[1]
+
+
 def _densest_row(points: np.ndarray) -> float:
     """The row holding most of the points (smoothed over 5 rows): the mouth's lip line."""
     ys = points[:, 1].astype(int)
@@ -118,6 +152,17 @@ def contour_points(result: ContourResult) -> FeaturePoints:
         # the brow's underside or an under-eye fold (the thesis's error on point 3.3, 6.2.3).
         reach = EYE_OPENING * abs(p[inner][0] - p[outer][0])
         lids = _near_line(c[eye], (p[inner][1] + p[outer][1]) / 2, reach)
+        # The corners are where the lids meet, not the ends of the creases, nose-side shadow and
+        # bright inner-corner skin that join the eye's contour (section 6.2.3: points shifted
+        # by shadow). The lids keep the middle of the first corners: the refined middle moved
+        # them onto the iris's edge (frl_london NME of the lids +0.01).
+        left, right = _converging_extremes(lids, mid, EYE_CORNER_SPREAD, CORNER_GAP)
+        if right[0] - left[0] < CORNER_MIN_SHARE * abs(p[inner][0] - p[outer][0]):
+            pass  # the lids do not part (a squinting or closed eye is one line): the extremes stay
+        elif p[inner][0] < p[outer][0]:
+            p[inner], p[outer] = left, right
+        else:
+            p[outer], p[inner] = left, right
         p[top] = middle_extreme(lids, mid, upper=True)
         p[bottom] = middle_extreme(lids, mid, upper=False)
     # Mouth: the corners on the lip line, then the upper and lower lip in the middle of the corners.
