@@ -52,7 +52,10 @@ COMPONENT_MIN_WIDTH = 0.07
 BORDER_TRIM = 0.03
 #: The lip line is searched within this share of the face width either side of the centre (the
 #: mouth corners lie at ~0.33 / 0.66 of the width), and the nose / mouth line lies at least
-#: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth).
+#: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth;
+#: 16 rather than 12 keeps the philtrum's shadow above the upper lip among the mouth, not the
+#: nose's lowest point 9.15, which every ROI2 distance starts from: taiwanese emotion accuracy by
+#: distances 34.83% -> 36.04% over 3 seeds, 14 gave 34.96%, 20 35.80%).
 MOUTH_HALF_WIDTH = 0.15
 #: Eye corners (points.contour_points): outwards from the eye's middle, the last column whose lid
 #: points span at least EYE_CORNER_SPREAD rows, across gaps of up to CORNER_GAP narrower columns.
@@ -65,7 +68,7 @@ MOUTH_HALF_WIDTH = 0.15
 EYE_CORNER_SPREAD = 3
 CORNER_GAP = 3
 CORNER_MIN_SHARE = 0.5
-LIP_GAP = 12
+LIP_GAP = 16
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
 #: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.
