@@ -57,6 +57,12 @@ BORDER_TRIM = 0.03
 #: nose's lowest point 9.15, which every ROI2 distance starts from: taiwanese emotion accuracy by
 #: distances 34.83% -> 36.04% over 3 seeds, 14 gave 34.96%, 20 35.80%).
 MOUTH_HALF_WIDTH = 0.15
+#: A contour pass whose lips (the mouth's points within LIP_BAND rows of its densest row, as the
+#: mouth corners are searched, points.MOUTH_CORNER_BAND) are narrower than MIN_LIP_WIDTH of the
+#: face width (points.MIN_MOUTH_WIDTH, the plausibility check) is run again on ROI2 with a lighter blur
+#: (contours.EdgeOptions.fallback_blur_roi2).
+LIP_BAND = 10
+MIN_LIP_WIDTH = 0.15
 #: Eye corners (points.contour_points): outwards from the eye's middle, the last column whose lid
 #: points span at least EYE_CORNER_SPREAD rows, across gaps of up to CORNER_GAP narrower columns.
 #: A single crease or shadow line beyond the corner, traced on both sides by findContours, spans

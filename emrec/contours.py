@@ -3,15 +3,16 @@ contours (Algorithm 3), facial components and wrinkles."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import cv2
 import numpy as np
 
 from .constants import (
     BORDER_TRIM, COMPONENT_MIN_POINTS, COMPONENT_MIN_WIDTH, FACE_WIDTH, DOMINANT_REACH, LIP_GAP, MOUTH_HALF_WIDTH, NASOLABIAL_MIN_HEIGHT,
-    PERMITTED_SHARE, WRINKLE_MIN_POINTS,
+    PERMITTED_SHARE, WRINKLE_MIN_POINTS, LIP_BAND, MIN_LIP_WIDTH,
 )
+from .errors import StepError
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
 
 
@@ -20,7 +21,16 @@ class EdgeOptions:
     """Edge detection of the ROIs. The thesis names Canny and closing but no numbers.
 
     blur : Gaussian kernel before Canny (0 = none). A light blur stops skin texture and JPEG
-        blocks from becoming contours that merge with brows and lips.
+        blocks from becoming contours that merge with brows and lips. 7 rather than 5: pores,
+        stubble and the commissure's shadow no longer join the lips and lids (mouth corners
+        nearer dlib's on taiwanese). With the fallback below: taiwanese accuracy by distances
+        36.04% -> 36.95% (3 seeds), ROI1 AU 26.5% -> 29.8%, failures 19 -> 13; frl_london NME
+        0.123 -> 0.110 (6 of 102 fail rather than 3: faint eyes fade). 7 without the fallback
+        36.23% (and wrong mouths on faint lips), 3 NME 0.145, 9 accuracy 34.84%.
+    blur_roi2 : ROI2's kernel where it differs from blur (None: the same). 7 in ROI1 and 5 in
+        ROI2 kept the ROI1 gain but lost emotion accuracy (35.20%): ROI2 gains most from 7.
+    fallback_blur_roi2 : ROI2's kernel for a second pass where the first pass's lips are
+        doubtful (detect_contours); 0 = none.
     low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
         edge_share is 0).
     closing : side of the square kernel of the morphological closing that links broken edges.
@@ -33,7 +43,9 @@ class EdgeOptions:
     min_high : the high threshold never drops below this, so a flat ROI does not turn its noise into contours.
     """
 
-    blur: int = 5
+    blur: int = 7
+    blur_roi2: int | None = None
+    fallback_blur_roi2: int = 5
     low: int = 40
     high: int = 110
     closing: int = 3
@@ -279,6 +291,18 @@ def _shifted(zone: Rect, dy: float) -> Rect:
     return Rect(zone.x, zone.y - dy, zone.w, zone.h)
 
 
+def _lip_band_width(mouth: np.ndarray) -> float:
+    """Width of the mouth's points within LIP_BAND rows of its densest row (smoothed over 5):
+    what points.contour_points measures the mouth corners on."""
+    if len(mouth) == 0:
+        return 0.0
+    ys = mouth[:, 1].astype(int)
+    smooth = np.convolve(np.bincount(ys - ys.min()), np.ones(5), mode="same")
+    line = ys.min() + int(np.argmax(smooth))
+    band = mouth[np.abs(mouth[:, 1] - line) <= LIP_BAND]
+    return float(np.ptp(band[:, 0])) if len(band) else 0.0
+
+
 def detect_contours(
     face_grey: np.ndarray, regions: Regions = REGIONS, options: EdgeOptions = EdgeOptions(), adaptive: bool = True
 ) -> ContourResult:
@@ -286,11 +310,39 @@ def detect_contours(
 
     adaptive : place the component division lines at this face's gaps (adapt_regions); False
         keeps the thesis's fixed lines.
+    Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
+    run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
     """
+    result = _detect_contours(face_grey, regions, options, adaptive)
+    fallback = options.fallback_blur_roi2
+    if fallback and fallback != (options.blur_roi2 or options.blur) and _doubtful_roi2(result):
+        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive)
+        if not _doubtful_roi2(again):
+            result = again
+    return result
+
+
+def _doubtful_roi2(result: ContourResult) -> bool:
+    """Lips narrower than a mouth, or no nose above the upper lip (the upper lip counted among
+    the nose, section 6.2.3), or feature points that fail (points.contour_points)."""
+    from .points import contour_points  # points builds on this module
+
+    if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:
+        return True
+    try:
+        p = contour_points(result)
+    except StepError:
+        return True
+    return bool(p["9.15"][1] >= p["8.1"][1])
+
+
+def _detect_contours(face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool) -> ContourResult:
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
     edges = {
-        roi: edge_map(pixels, options, _shifted(regions.permitted[roi], offset)) for roi, (pixels, offset) in rois.items()
+        roi: edge_map(pixels, options if roi == "roi1" or options.blur_roi2 is None else replace(options, blur=options.blur_roi2),
+                      _shifted(regions.permitted[roi], offset))
+        for roi, (pixels, offset) in rois.items()
     }
     fixed = regions
     if adaptive:

@@ -132,3 +132,29 @@ def test_an_eye_running_into_the_nose_bridge_is_trimmed_not_dropped():
     points, sources = _component("right_eye", [(0, line), (1, fragment)], REGIONS)
     assert 0 in sources
     assert points[:, 0].min() == 60 and points[:, 0].max() < zone.x1 - BORDER_TRIM * FACE_WIDTH
+
+
+def test_eye_corners_are_where_the_lids_meet_not_the_crease_beyond():
+    # An open eye (two lids from x 40 to 80, 12 rows apart in the middle) with a crease running on
+    # as a two-row line from the outer corner to x 100: the corners are the lids' ends.
+    from emrec.points import _converging_extremes
+
+    xs = np.arange(40, 81)
+    half = 6 * (1 - ((xs - 60) / 20.0) ** 2)
+    lids = np.vstack([np.column_stack([xs, 100 - half]), np.column_stack([xs, 100 + half])])
+    crease = np.vstack([np.column_stack([np.arange(81, 101), np.full(20, 100)]),
+                        np.column_stack([np.arange(81, 101), np.full(20, 101)])])
+    left, right = _converging_extremes(np.vstack([lids, crease]).round().astype(np.int32), 60, 3, 3)
+    assert 36 <= left[0] <= 44 and 76 <= right[0] <= 84
+    assert abs(left[1] - 100) <= 2 and abs(right[1] - 100) <= 2
+
+
+def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
+    from emrec.contours import EdgeOptions, _doubtful_roi2
+
+    face = acquire_face(read_image(FIXTURES[0]))
+    result = detect_contours(face.grey)
+    assert not _doubtful_roi2(result)
+    # Without the fallback the result is the single pass's.
+    single = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0))
+    assert set(single.components) == set(result.components)
