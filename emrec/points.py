@@ -69,7 +69,11 @@ def _horizontal_extremes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: How far above and below the corner line an eyelid may lie, in eye widths. Each lid lies ~0.2
 #: widths from the corner line on frl_london's manual points (a wide-open eye ~0.3); further away
 #: is the brow's underside or an under-eye fold (the thesis's error on point 3.3, 6.2.3).
-EYE_OPENING = 0.35
+#: 0.25 rather than 0.35: the lower lids were ~8 px low (on the fold) and the upper ~4 px high;
+#: a lowered brow's underside no longer counts as the upper lid ("brow not above the eye"):
+#: taiwanese failures 13 -> 11, accuracy by distances 36.95% -> 37.13% (3 seeds), ROI1 AU
+#: 29.8% -> 29.7%; frl_london NME of the four lids 0.090 -> 0.082 (all points 0.1103 -> 0.1091).
+EYE_OPENING = 0.25
 #: How far from the lip line a mouth corner may lie, face pixels (10 gave the smaller corner error
 #: on frl_london's manual points than 14, taiwanese accuracy unchanged): smile folds run beyond the corners
 #: at other heights (section 6.2.3, "the left wrinkle ... stretches to the sides of the mouth").
