@@ -55,7 +55,9 @@ BORDER_TRIM = 0.03
 #: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth;
 #: 16 rather than 12 keeps the philtrum's shadow above the upper lip among the mouth, not the
 #: nose's lowest point 9.15, which every ROI2 distance starts from: taiwanese emotion accuracy by
-#: distances 34.83% -> 36.04% over 3 seeds, 14 gave 34.96%, 20 35.80%).
+#: distances 34.83% -> 36.04% over 3 seeds, 14 gave 34.96%, 20 35.80%; at blur 7
+#: (contours.EdgeOptions) 12 / 16 / 20 / 24 gave 36.29% / 37.13% / 37.32% / 37.38%, frl_london
+#: NME 0.1091 at 16 and 20, 0.1096 at 24).
 MOUTH_HALF_WIDTH = 0.15
 #: A contour pass whose lips (the mouth's points within LIP_BAND rows of its densest row, as the
 #: mouth corners are searched, points.MOUTH_CORNER_BAND) are narrower than MIN_LIP_WIDTH of the
@@ -74,7 +76,7 @@ MIN_LIP_WIDTH = 0.15
 EYE_CORNER_SPREAD = 3
 CORNER_GAP = 3
 CORNER_MIN_SHARE = 0.5
-LIP_GAP = 16
+LIP_GAP = 20
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
 #: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.
