@@ -59,10 +59,11 @@ BORDER_TRIM = 0.03
 #: (contours.EdgeOptions) 12 / 16 / 20 / 24 gave 36.29% / 37.13% / 37.32% / 37.38%, frl_london
 #: NME 0.1091 at 16 and 20, 0.1096 at 24).
 MOUTH_HALF_WIDTH = 0.15
-#: A contour pass whose lips (the mouth's points within LIP_BAND rows of its densest row, as the
-#: mouth corners are searched, points.MOUTH_CORNER_BAND) are narrower than MIN_LIP_WIDTH of the
-#: face width (points.MIN_MOUTH_WIDTH, the plausibility check) is run again on ROI2 with a lighter blur
-#: (contours.EdgeOptions.fallback_blur_roi2).
+#: A contour pass whose lips (the mouth's points within LIP_BAND rows of its densest row, the
+#: band the mouth corners were searched in, points.MOUTH_CORNER_BAND, when this was chosen; that
+#: is 7 now, this stays 10 as measured) are narrower than MIN_LIP_WIDTH of the face width
+#: (points.MIN_MOUTH_WIDTH, the plausibility check) is run again on ROI2 with a lighter blur
+#: (contours.EdgeOptions.fallback_blur_roi2; points failing there trigger it too).
 LIP_BAND = 10
 MIN_LIP_WIDTH = 0.15
 #: Eye corners (points.contour_points): outwards from the eye's middle, the last column whose lid

@@ -77,7 +77,10 @@ EYE_OPENING = 0.25
 #: How far from the lip line a mouth corner may lie, face pixels (10 gave the smaller corner error
 #: on frl_london's manual points than 14, taiwanese accuracy unchanged): smile folds run beyond the corners
 #: at other heights (section 6.2.3, "the left wrinkle ... stretches to the sides of the mouth").
-MOUTH_CORNER_BAND = 10
+#: 7 since the blur of 7 (contours.EdgeOptions), which keeps the lip line itself narrower:
+#: taiwanese accuracy by distances 5 / 6 / 7 / 10 / 14 px: 37.80% / 37.98% / 38.10% / 37.32% /
+#: 37.14% (3 seeds); frl_london NME 0.1091 -> 0.1090.
+MOUTH_CORNER_BAND = 7
 #: How far from the lip line the lips may lie, in mouth widths (a dropped jaw opens ~0.7 widths);
 #: chin folds lie further down and were the thesis's lost lower lip.
 MOUTH_OPENING = 0.7
