@@ -52,9 +52,32 @@ COMPONENT_MIN_WIDTH = 0.07
 BORDER_TRIM = 0.03
 #: The lip line is searched within this share of the face width either side of the centre (the
 #: mouth corners lie at ~0.33 / 0.66 of the width), and the nose / mouth line lies at least
-#: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth).
+#: LIP_GAP face pixels above it (the upper lip is ~11 px high on the 300 px face, frl_london ground truth;
+#: 16 rather than 12 keeps the philtrum's shadow above the upper lip among the mouth, not the
+#: nose's lowest point 9.15, which every ROI2 distance starts from: taiwanese emotion accuracy by
+#: distances 34.83% -> 36.04% over 3 seeds, 14 gave 34.96%, 20 35.80%; at blur 7
+#: (contours.EdgeOptions) 12 / 16 / 20 / 24 gave 36.29% / 37.13% / 37.32% / 37.38%, frl_london
+#: NME 0.1091 at 16 and 20, 0.1096 at 24).
 MOUTH_HALF_WIDTH = 0.15
-LIP_GAP = 12
+#: A contour pass whose lips (the mouth's points within LIP_BAND rows of its densest row, the
+#: band the mouth corners were searched in, points.MOUTH_CORNER_BAND, when this was chosen; that
+#: is 7 now, this stays 10 as measured) are narrower than MIN_LIP_WIDTH of the face width
+#: (points.MIN_MOUTH_WIDTH, the plausibility check) is run again on ROI2 with a lighter blur
+#: (contours.EdgeOptions.fallback_blur_roi2; points failing there trigger it too).
+LIP_BAND = 10
+MIN_LIP_WIDTH = 0.15
+#: Eye corners (points.contour_points): outwards from the eye's middle, the last column whose lid
+#: points span at least EYE_CORNER_SPREAD rows, across gaps of up to CORNER_GAP narrower columns.
+#: A single crease or shadow line beyond the corner, traced on both sides by findContours, spans
+#: two rows. Not in the thesis (its corners are the component's extreme points); frl_london NME
+#: of the four corners 0.148 -> 0.112 (3, 4 and 6 rows alike), taiwanese failures unchanged.
+#: The same rule on the mouth made closed mouths too narrow (their lips are one line).
+#: Where the corners so found are less than CORNER_MIN_SHARE of the extreme points' width apart
+#: (the lids of a squinting eye are one line), the extreme points stay the corners.
+EYE_CORNER_SPREAD = 3
+CORNER_GAP = 3
+CORNER_MIN_SHARE = 0.5
+LIP_GAP = 20
 
 # --- Parameters (section 6.2.4, "Parameter Scaling") --------------------------------------------
 #: Distances range 0..250 and are divided by 250; angles range 0..360 and are divided by 360.
