@@ -11,8 +11,8 @@ align=...), the backend's shipped model):
 - points, on the 102 delineated neutral faces (as bench_points: error / inter-ocular distance, a
   failed image or a chosen face that is not the annotated one counts as not found, and as above
   0.10): share of faces found, mean NME of the measured faces, share of all faces < 0.10;
-- emotion, on the 204 neutral / smiling images: the share whose emotion (by distances, the one
-  Result.emotion gives) is the same as on the unrotated image with the same recognizer, of the
+- emotion, on the 204 neutral / smiling images: the share whose emotion (Result.emotion: the
+  answer of the model's emotion stage, the single-phase one for the shipped models) is the same as on the unrotated image with the same recognizer, of the
   images recognised unrotated (a failure at an angle counts as changed); and the share of all
   images recognised as their label (neutral, happy).
 """
@@ -52,7 +52,7 @@ def signed(angle: float, index: int) -> float:
 
 
 def emotion(rec: Recognizer, analysis) -> str:
-    return rec.classify(analysis.parameters).emotions["distances"]
+    return rec.classify(analysis.parameters).emotion
 
 
 def run(rec: Recognizer, items, smiling: list[Path], angles) -> dict:
