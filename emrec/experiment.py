@@ -132,8 +132,10 @@ class Experiment:
     def _train_eval(self, train: Dataset, test: Dataset, seed: int, fixed=None, **options) -> dict:
         features = self.features
         t = time.perf_counter()
+        # Chapter 6's experiments are the thesis's SVMs: the stages beyond it (emrec.emotion) are
+        # not trained here (benchmarks/bench_accuracy.py measures them).
         training = self.recognizer.train(train, features=features, grouped=True, folds=self.config.folds, seed=seed,
-                              fixed_parameters=fixed or False, n_jobs=self.config.n_jobs, **options)
+                              fixed_parameters=fixed or False, n_jobs=self.config.n_jobs, stages=(), **options)
         train_s = time.perf_counter() - t
         t = time.perf_counter()
         report = self.recognizer.evaluate(test, features=features)
