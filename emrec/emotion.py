@@ -76,7 +76,8 @@ def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = 
     if mirrored:
         X = np.vstack([X, np.vstack([single_vector(f.mirrored()) for f in faces])])
         yy = np.concatenate([yy, yy])
-    blocks = [len(shape_vector(faces[0])), len(X[0]) - len(shape_vector(faces[0]))]
+    n_shape = len(shape_vector(faces[0]))
+    blocks = [n_shape, X.shape[1] - n_shape]
     scaler = _block_scaler(X, blocks)
     svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000)
     svm.fit(scaler.transform(X), yy)

@@ -93,32 +93,23 @@ def test_normalised_errors():
         normalised_errors(found, truth, 0.0)
 
 
-@pytest.mark.parametrize("text, message", [
-    ("", "number of points"),
-    ("68\n1 2\n", "68 points"),
-    ("189\n" + "1\t2\n" * 100, "ends after"),
-    ("189\n" + "1\t2\n" * 5 + "1\tx\n" + "1\t2\n" * 183, "point 5"),
+@pytest.mark.parametrize("suffix, text, message", [
+    (".tem", "", "number of points"),
+    (".tem", "68\n1 2\n", "68 points"),
+    (".tem", "189\n" + "1\t2\n" * 100, "ends after"),
+    (".tem", "189\n" + "1\t2\n" * 5 + "1\tx\n" + "1\t2\n" * 183, "point 5"),
+    (".pts", "version: 1\nn_points: 2\n1 2\n3 4\n", "opens"),
+    (".pts", "version: 1\n{\n1 2\n}\n", "n_points"),
+    (".pts", "version: 1\nn_points: 3\n{\n1 2\n3 4\n}\n", "2 points follow"),
+    (".pts", "version: 1\nn_points: 2\n{\n1 2\n3 4\n", "closes"),
 ])
-def test_malformed_tem_names_the_file(tmp_path, text, message):
-    path = tmp_path / "bad.tem"
+def test_malformed_ground_truth_names_the_file(tmp_path, suffix, text, message):
+    path = tmp_path / f"bad{suffix}"
     path.write_text(text)
+    read = read_tem if suffix == ".tem" else read_pts
     with pytest.raises(DatasetError, match=message) as info:
-        read_tem(path)
-    assert "bad.tem" in str(info.value)
-
-
-@pytest.mark.parametrize("text, message", [
-    ("version: 1\nn_points: 2\n1 2\n3 4\n", "opens"),
-    ("version: 1\n{\n1 2\n}\n", "n_points"),
-    ("version: 1\nn_points: 3\n{\n1 2\n3 4\n}\n", "2 points follow"),
-    ("version: 1\nn_points: 2\n{\n1 2\n3 4\n", "closes"),
-])
-def test_malformed_pts_names_the_file(tmp_path, text, message):
-    path = tmp_path / "bad.pts"
-    path.write_text(text)
-    with pytest.raises(DatasetError, match=message) as info:
-        read_pts(path)
-    assert "bad.pts" in str(info.value)
+        read(path)
+    assert path.name in str(info.value)
 
 
 def test_missing_file_is_a_dataset_error(tmp_path):
