@@ -30,6 +30,11 @@ CANONICAL_ANCHORS = np.array([[0.32, 0.28], [0.68, 0.28], [0.50, 0.28 + 0.70 * 0
 CANONICAL_IOD = 0.36 * CANONICAL_SIZE
 #: HOG of the canonical face: 8x8-pixel cells, 2x2-cell blocks, 9 orientations (Dalal and Triggs).
 HOG = dict(win_size=(CANONICAL_SIZE, CANONICAL_SIZE), block_size=(16, 16), block_stride=(8, 8), cell_size=(8, 8), nbins=9)
+#: Gabor jets at the points (the classic expression features of Lyons et al. 1998 and Zhang et al.
+#: 1998): 5 wavelengths, an octave apart in half-octave steps from 4 px (the finest furrow the
+#: 128 px face shows) to 16 px (a brow or lip), 8 orientations, sigma 0.56 wavelengths (about one
+#: octave of bandwidth), in a 31x31 window.
+GABOR = dict(wavelengths=(4.0, 5.66, 8.0, 11.3, 16.0), orientations=8, sigma_per_wavelength=0.56, half=15)
 
 #: MPEG-4 points and their mirror images (a face flipped left to right), for training on mirrored
 #: faces: an expression of the right half is the same expression of the left half.
@@ -45,6 +50,7 @@ IBUG_MIRROR = np.array(
 _MPEG4_MIRROR_INDEX = np.array([POINT_IDS.index(MPEG4_MIRROR[p]) for p in POINT_IDS])
 
 _hog = None
+_gabor_bank: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -125,3 +131,44 @@ def texture_vector(face: CanonicalFace) -> np.ndarray:
         h = HOG
         _hog = cv2.HOGDescriptor(h["win_size"], h["block_size"], h["block_stride"], h["cell_size"], h["nbins"])
     return _hog.compute(face.image).ravel().astype(np.float64)
+
+
+def _gabor_kernels() -> np.ndarray:
+    """(2 x filters, window pixels): each filter's even (cosine) and odd (sine) kernel, flattened;
+    the even one made zero-mean so that flat brightness gives no response."""
+    global _gabor_bank
+    if _gabor_bank is None:
+        g = GABOR
+        size = 2 * g["half"] + 1
+        kernels = []
+        for wavelength in g["wavelengths"]:
+            for k in range(g["orientations"]):
+                theta = np.pi * k / g["orientations"]
+                for phase in (0.0, np.pi / 2):
+                    kernel = cv2.getGaborKernel((size, size), g["sigma_per_wavelength"] * wavelength, theta, wavelength,
+                                                1.0, phase, ktype=cv2.CV_64F)
+                    kernels.append((kernel - kernel.mean()) if phase == 0.0 else kernel)
+        _gabor_bank = np.array(kernels, np.float32).reshape(len(kernels), -1)
+    return _gabor_bank
+
+
+def gabor_vector(face: CanonicalFace) -> np.ndarray:
+    """Gabor jets: at each point, the magnitude of the response of each Gabor filter (GABOR), of
+    the face image scaled to zero mean and unit variance (68 x 40 values with the landmark backend,
+    19 x 40 with the contour backend). Local and oriented where HOG is pooled over fixed cells: it
+    reads the texture around each feature where the points moved it (a furrowed brow, a raised cheek).
+
+    Computed only at the points (a window per point times the bank, in float32), not as whole
+    filtered images: ~0.2 ms instead of ~25 ms for 80 filterings of the face."""
+    kernels = _gabor_kernels()
+    half = GABOR["half"]
+    img = face.image.astype(np.float32)
+    img = (img - img.mean()) / (img.std() + 1e-6)
+    img = cv2.copyMakeBorder(img, half, half, half, half, cv2.BORDER_REFLECT)
+    size = 2 * half + 1
+    # Every window of the padded image as a view (no copy), then the points' windows: the window
+    # of point (x, y) is centred on it.
+    windows = np.lib.stride_tricks.sliding_window_view(img, (size, size))
+    xy = np.clip(np.rint(face.points).astype(int), 0, CANONICAL_SIZE - 1)
+    responses = windows[xy[:, 1], xy[:, 0]].reshape(len(xy), -1) @ kernels.T
+    return np.hypot(responses[:, 0::2], responses[:, 1::2]).ravel().astype(np.float64)

@@ -7,8 +7,8 @@
   types) and the two wrinkle states, trained on scores the ROI SVMs gave to faces they were not
   trained on (held-out folds), so that it learns how far each SVM can be trusted on strangers.
 - "single": one classifier on the face directly (the single-phase systems of section 3.4): the
-  canonical face's points and its HOG (emrec.canonical), trained on the faces and their mirror
-  images.
+  canonical face's points, its HOG and Gabor jets at its points (emrec.canonical), trained on the
+  faces and their mirror images.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
-from .canonical import CanonicalFace, shape_vector, texture_vector
+from .canonical import CanonicalFace, gabor_vector, shape_vector, texture_vector
 from .classifier import TrainedSVM
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
@@ -32,6 +32,14 @@ FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
 #: among 0.03, 0.1, 0.3 (the three within 0.5 points; the smallest of the best two). Fixed, because
 #: a search of a linear SVM on 8,000 features per training costs minutes.
 SINGLE_C = 0.1
+#: The single-phase classifier's feature blocks and each block's total weight (see _block_scaler).
+#: The Gabor jets at half weight: at full weight they gained as much on taiwanese (+3 points over
+#: 10 splits) but cost 12 points of 7-class accuracy on frl_london (the sharper London photos give
+#: other fine-scale magnitudes); at half weight they keep most of the gain and lose nothing there.
+SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5}
+#: The blocks of models trained before the Gabor jets (their metadata names no blocks).
+SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
+_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector, "gabor": gabor_vector}
 #: The fusion classifier's C (multinomial logistic regression on 30 inputs; not sensitive).
 FUSION_C = 1.0
 #: Folds of the held-out ROI scores the fusion stage trains on.
@@ -54,31 +62,31 @@ def wrinkle_states(parameters: Parameters) -> np.ndarray:
     return np.array([parameters.values["distances"][roi][-1] for roi in ROIS], dtype=np.float64)
 
 
-def single_vector(face: CanonicalFace) -> np.ndarray:
-    """The single-phase classifier's input: shape then texture (see canonical.py)."""
-    return np.concatenate([shape_vector(face), texture_vector(face)])
+def single_vector(face: CanonicalFace, blocks: tuple[str, ...] = tuple(SINGLE_BLOCKS)) -> np.ndarray:
+    """The single-phase classifier's input: the named blocks in order (see canonical.py)."""
+    return np.concatenate([_BLOCK_VECTORS[b](face) for b in blocks])
 
 
-def _block_scaler(X: np.ndarray, blocks: list[int]) -> StandardScaler:
-    """A StandardScaler that also gives each block of features the same total weight: each of a
-    block's features is divided by sqrt(block size), so 8,100 HOG values don't drown 136 shape values."""
+def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> StandardScaler:
+    """A StandardScaler that also gives each block of features its total weight: each of a block's
+    features is divided by sqrt(block size) / weight, so 8,100 HOG values don't drown 136 shape values."""
     scaler = StandardScaler().fit(X)
-    weights = np.concatenate([np.full(n, np.sqrt(n)) for n in blocks])
-    scaler.scale_ = scaler.scale_ * weights
+    scaler.scale_ = scaler.scale_ * np.concatenate([np.full(n, np.sqrt(n) / w) for n, w in zip(sizes, weights)])
     return scaler
 
 
-def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True) -> TrainedSVM:
-    """The single-phase classifier: block-scaled features, a linear SVM with balanced class weights
-    (neutral is the rarest class of the taiwanese set, 6%, and the commonest face a robot sees)."""
-    X = np.vstack([single_vector(f) for f in faces])
+def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True,
+                 blocks: tuple[str, ...] = tuple(SINGLE_BLOCKS)) -> TrainedSVM:
+    """The single-phase classifier on the feature blocks (default SINGLE_BLOCKS, which the model's
+    metadata "single_features" names): block-scaled features, a linear SVM with balanced class
+    weights (neutral is the rarest class of the taiwanese set, 6%, and the commonest face a robot sees)."""
+    X = np.vstack([single_vector(f, blocks) for f in faces])
     yy = np.asarray(y)
     if mirrored:
-        X = np.vstack([X, np.vstack([single_vector(f.mirrored()) for f in faces])])
+        X = np.vstack([X, np.vstack([single_vector(f.mirrored(), blocks) for f in faces])])
         yy = np.concatenate([yy, yy])
-    n_shape = len(shape_vector(faces[0]))
-    blocks = [n_shape, X.shape[1] - n_shape]
-    scaler = _block_scaler(X, blocks)
+    sizes = [len(_BLOCK_VECTORS[b](faces[0])) for b in blocks]
+    scaler = _block_scaler(X, sizes, [SINGLE_BLOCKS[b] for b in blocks])
     svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000)
     svm.fit(scaler.transform(X), yy)
     how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")

@@ -281,6 +281,10 @@ class Recognizer:
         self._stage = emotion_stage
         if emotion_stage not in (None, "thesis") and self.model is not None and emotion_stage not in self.model.svms:
             raise ModelError(f"the model has no {emotion_stage!r} emotion stage; train one with this emrec")
+        unknown = set(trained.get("single_features") or ()) - set(emotion_stages.SINGLE_BLOCKS)
+        if unknown:
+            raise ModelError(f"the model's single-phase stage reads features this emrec doesn't make: {', '.join(sorted(unknown))}")
+        self._training_single = False
         self.detector = detector
         self.edges = edges
         self.adaptive_lines = adaptive_lines
@@ -321,17 +325,19 @@ class Recognizer:
         parameters = self._parameters(face, points, contours, landmarks, timings)
         return Analysis(first.image, face, contours, points, parameters, timings, detection, landmarks)
 
-    @staticmethod
-    def _parameters(face: Face, points: FeaturePoints, contours: ContourResult, landmarks: np.ndarray | None,
+    def _parameters(self, face: Face, points: FeaturePoints, contours: ContourResult, landmarks: np.ndarray | None,
                     timings: dict) -> Parameters:
         """The parameters of Table 5.2 / equation 5.2, with the canonical face of the single-phase
         stage: warped from the raw grey input, where the anchors are measured (no second
-        resampling of the 270x300 face)."""
+        resampling of the 270x300 face). Not made for a model without that stage (its ~1.3 ms
+        would be lost), unless a training that wants it runs (or there is no model yet)."""
         t = time.perf_counter()
         parameters = extract_parameters(points, contours.wrinkles)
-        canonical = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
+        if self._training_single or self.model is None or "single" in self.model.svms:
+            canonical = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
+            parameters = replace(parameters, canonical=canonical)
         timings["parameters"] = _ms(t)
-        return replace(parameters, canonical=canonical)
+        return parameters
 
     def _locate_or_search(self, img: np.ndarray, timings: dict):
         """_locate; with alignment on, where no face is found upright, also at the SEARCH_ROTATIONS
@@ -530,8 +536,10 @@ class Recognizer:
                 au_codes[kind][roi] = int(label[0])
                 scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
+        # Models trained before the Gabor jets name no blocks: they read shape and HOG.
+        single_blocks = tuple(model.metadata.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
         inputs = {"fusion": lambda: emotion_stages.fusion_vector(raw, emotion_stages.wrinkle_states(parameters)),
-                  "single": lambda: emotion_stages.single_vector(parameters.canonical)[None, :]}
+                  "single": lambda: emotion_stages.single_vector(parameters.canonical, single_blocks)[None, :]}
         for stage, make_input in inputs.items():
             if stage in model.svms and (stage != "single" or parameters.canonical is not None):
                 svm = model.svms[stage]
@@ -684,7 +692,11 @@ class Recognizer:
         rows: list[tuple[Sample, Parameters]] = []
         failures = []
         todo = [s for s in samples if not features or s.path not in features]
-        extracted = dict(self.extract_all(todo, progress))
+        self._training_single = "single" in stages_wanted
+        try:
+            extracted = dict(self.extract_all(todo, progress))
+        finally:
+            self._training_single = False
         for s in samples:
             p = features[s.path] if features and s.path in features else extracted[s]
             if isinstance(p, StepError):
@@ -715,6 +727,9 @@ class Recognizer:
         if "fusion" in stages_wanted:
             svms["fusion"] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
         if "single" in stages_wanted:
+            if any(p.canonical is None for _, p in rows):
+                raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
+                                 "without that stage have none")
             svms["single"] = emotion_stages.train_single([p.canonical for _, p in rows], emotions)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
@@ -725,6 +740,7 @@ class Recognizer:
             "extra_combinations": extra_combinations,
             "adaptive_lines": self.adaptive_lines,
             "emotion_stage": emotion_stage,
+            "single_features": list(emotion_stages.SINGLE_BLOCKS) if "single" in svms else None,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},

@@ -11,7 +11,10 @@ from emrec.canonical import (
     CANONICAL_ANCHORS,
     CANONICAL_SIZE,
     anchors,
+    CanonicalFace,
+    GABOR,
     canonical_face,
+    gabor_vector,
     shape_vector,
     texture_vector,
 )
@@ -94,3 +97,26 @@ def test_canonical_face_of_given_points():
     face = canonical_face(grey, mpeg4)
     assert face.points.shape == (19, 2)
     np.testing.assert_allclose(anchors(face.points), CANONICAL_ANCHORS, atol=0.5)
+
+
+def test_gabor_jets_find_the_stripes_wavelength_and_orientation():
+    """Stripes across x of wavelength 8 px: the strongest filter is the 8 px one at orientation 0
+    (cv2.getGaborKernel's theta 0 varies along x), at every point away from the border."""
+    x = np.arange(CANONICAL_SIZE)
+    stripes = np.tile(127 + 100 * np.cos(2 * np.pi * x / 8.0), (CANONICAL_SIZE, 1)).astype(np.uint8)
+    points = np.array([[40.0, 40.0], [64.0, 64.0], [90.0, 80.0]])
+    jets = gabor_vector(CanonicalFace(stripes, points, np.eye(2, 3))).reshape(len(points), -1)
+    n_orient = GABOR["orientations"]
+    assert jets.shape == (3, len(GABOR["wavelengths"]) * n_orient)
+    best = jets.argmax(axis=1)
+    assert set(best // n_orient) == {GABOR["wavelengths"].index(8.0)} and set(best % n_orient) == {0}
+    # The magnitude hardly depends on where the point sits on a stripe (cosine and sine pair).
+    assert jets[:, best[0]].std() < 0.05 * jets[:, best[0]].mean()
+
+
+def test_gabor_jets_ignore_brightness_and_contrast(landmarks):
+    face, _ = _canonical(landmarks, FIXTURES / "london_002_happy.jpg")
+    dimmer = CanonicalFace((face.image * 0.6 + 40).astype(np.uint8), face.points, face.transform)
+    a, b = gabor_vector(face), gabor_vector(dimmer)
+    assert a.shape == (68 * len(GABOR["wavelengths"]) * GABOR["orientations"],)
+    assert np.abs(a - b).mean() < 0.03 * np.abs(a).mean()

@@ -8,12 +8,14 @@ import numpy as np
 import pytest
 
 from emrec import EMOTIONS, Recognizer, load_dataset
+from emrec import emotion as emotion_stages
 from emrec.acquisition import DetectorOptions
 from emrec.constants import MIN_FACE_SIZE
 from emrec.datasets import person_split
 from emrec.errors import STEP_FACE_DETECTION, STEP_NORMALISATION, DatasetError, ModelError, StepError
 from emrec.facs import ROI1_CODES, ROI2_CODES
 from emrec.imageio import read_image
+from emrec.model import EmrecModel
 from emrec.points import POINT_IDS
 from emrec.recognizer import FACE_FIELDS, sample_image_path
 from emrec.steps import STEP_NAMES
@@ -131,6 +133,18 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     # Any stage can be asked for; the thesis's one publishes the emotion by distances.
     thesis = Recognizer(path, emotion_stage="thesis").recognize(FIXTURES / "london_002_happy.jpg")
     assert thesis.emotion == r.emotions["distances"]
+    assert trained.model.metadata["single_features"] == list(emotion_stages.SINGLE_BLOCKS)
+    # A model trained before the Gabor jets names no feature blocks: it still reads shape + HOG.
+    train = ds.subset(train_idx)
+    faces = [rec.parameters(s.path).canonical for s in train.samples[::4]]
+    before = emotion_stages.train_single(faces, np.array([s.emotion for s in train.samples[::4]]),
+                                         blocks=emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
+    metadata = {k: v for k, v in trained.model.metadata.items() if k != "single_features"}
+    old_path = EmrecModel(dict(trained.model.svms, single=before), metadata).save(tmp_path / "old.json")
+    old = Recognizer(old_path).recognize(FIXTURES / "london_002_happy.jpg")
+    face = Recognizer(old_path).parameters(FIXTURES / "london_002_happy.jpg").canonical
+    x = emotion_stages.single_vector(face, emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)[None, :]
+    assert old.emotions["single"] == before.svc.predict(x)[0]
 
 
 def test_emotion_stage_names_are_checked(tmp_path):
@@ -241,3 +255,17 @@ def test_other_faces_of_a_rotated_search_frame(paste_faces):
         x, y = np.mean(list(f.points.values()), axis=0)
         rx, ry, rw, rh = region
         assert rx < x < rx + rw and ry < y < ry + rh
+
+
+def test_a_thesis_only_model_skips_the_canonical_face_and_can_be_retrained_with_it(taiwanese, tmp_path):
+    small = load_dataset(taiwanese)
+    small = small.subset(range(0, len(small), 8))
+    rec = Recognizer(model=None)
+    rec.train(small, fixed_parameters=True, stages=())
+    thesis_only = Recognizer(rec.model.save(tmp_path / "thesis.json"))
+    assert thesis_only.parameters(FIXTURES / "london_001_neutral.jpg").canonical is None  # not needed: not made
+    assert set(thesis_only.recognize(FIXTURES / "london_001_neutral.jpg").emotions) == {"distances", "angles"}
+    # The same recognizer trains the single-phase stage: its extraction makes the canonical face then.
+    thesis_only.train(small, fixed_parameters=True, stages=("single",), emotion_stage="single")
+    r = thesis_only.recognize(FIXTURES / "london_001_neutral.jpg")
+    assert r.emotion_stage == "single" and r.emotion == r.emotions["single"]
