@@ -35,6 +35,7 @@ import numpy as np
 
 from ..errors import STEP_READ, EmrecError, StepError
 from ..imageio import read_image, to_bgr8
+from ..roots import RootFolders
 
 # --- names (appendix E.2; relative, so they follow the node's namespace and remappings) ---------
 
@@ -93,7 +94,7 @@ class ParameterError(EmrecError):
     """A node parameter has a value the node can't start with."""
 
 
-class DataRoots:
+class DataRoots(RootFolders):
     """The folders paths may name (the ``data_roots`` parameter), resolved once at start-up.
 
     With no roots, any path is accepted (the thesis's node). With roots, a relative path is taken
@@ -101,23 +102,9 @@ class DataRoots:
     ``..`` resolved) must lie in a root; whether a refused file exists is not told.
     """
 
-    def __init__(self, roots: Sequence[str | os.PathLike] = ()):
-        self.given: list[str] = []
-        self.real: list[str] = []
-        for root in roots:
-            path = os.path.abspath(os.path.expanduser(os.fspath(root)))
-            if not os.path.isdir(path):
-                raise ParameterError(f"data_roots: {path} is not a folder")
-            if path not in self.given:
-                self.given.append(path)
-                self.real.append(os.path.realpath(path))
-
-    def __bool__(self) -> bool:
-        return bool(self.real)
-
-    def contains(self, path: str) -> bool:
-        real = os.path.realpath(path)
-        return any(real == r or real.startswith(r.rstrip(os.sep) + os.sep) for r in self.real)
+    @staticmethod
+    def not_a_folder(path: str) -> Exception:
+        return ParameterError(f"data_roots: {path} is not a folder")
 
     def resolve(self, text: str) -> str:
         """The real path a message's `text` names, or StepError ("read image") if it is refused."""

@@ -19,9 +19,9 @@ from __future__ import annotations
 import os
 from dataclasses import replace
 from pathlib import Path, PurePath
-from typing import Sequence
 
 from ..datasets import Dataset, Unlabelled
+from ..roots import RootFolders, within
 
 #: Reason given for dataset entries whose real path is outside the data roots.
 OUTSIDE_REASON = "outside the server's data roots; not used"
@@ -36,37 +36,11 @@ class PathRefused(Exception):
         self.message = message
 
 
-def _within(path: str, root: str) -> bool:
-    return path == root or path.startswith(root.rstrip(os.sep) + os.sep)
-
-
-class DataRoots:
+class DataRoots(RootFolders):
     """The folders the API may read from (``--data-root``), resolved once at start-up."""
 
-    def __init__(self, roots: Sequence[str | os.PathLike] = ()):
-        self.given: list[str] = []
-        self.real: list[str] = []
-        for r in roots:
-            path = os.path.abspath(os.fspath(r))
-            if not os.path.isdir(path):
-                raise ValueError(f"data root {path} is not a folder")
-            if path not in self.given:
-                self.given.append(path)
-                self.real.append(os.path.realpath(path))
-
-    def __bool__(self) -> bool:
-        return bool(self.real)
-
-    def __iter__(self):
-        return iter(self.given)
-
-    def contains(self, path: str | os.PathLike) -> bool:
-        """True if the real path (symbolic links resolved) of `path` lies in a root."""
-        real = os.path.realpath(os.fspath(path))
-        return any(_within(real, r) for r in self.real)
-
     def _lexically_inside(self, path: str) -> bool:
-        return any(_within(path, r) for r in (*self.given, *self.real))
+        return any(within(path, r) for r in (*self.given, *self.real))
 
     def resolve(self, raw: str | None, what: str = "path") -> Path:
         """The real path a request's `raw` path names, or PathRefused (400, 403 or 404)."""
@@ -88,7 +62,7 @@ class DataRoots:
         escaped = None
         for candidate in candidates:
             real = os.path.realpath(candidate)
-            if not any(_within(real, r) for r in self.real):
+            if not any(within(real, r) for r in self.real):
                 escaped = candidate
                 continue
             if os.path.exists(real):
