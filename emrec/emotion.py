@@ -33,9 +33,10 @@ FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
 #: a search of a linear SVM on 8,000 features per training costs minutes.
 SINGLE_C = 0.1
 #: The single-phase classifier's feature blocks and each block's total weight (see _block_scaler).
-#: The Gabor jets at half weight: at full weight they gained as much on taiwanese (+3 points over
-#: 10 splits) but cost 12 points of 7-class accuracy on frl_london (the sharper London photos give
-#: other fine-scale magnitudes); at half weight they keep most of the gain and lose nothing there.
+#: The Gabor jets at half weight (docs/accuracy.md): at full weight they gain 3 points on taiwanese
+#: (10 person-independent splits) but cost 12 points of 7-class accuracy on frl_london, people of
+#: another population; at half weight they gain 1.9 points there and cost London 4 (neutral vs
+#: happy unchanged).
 SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5}
 #: The blocks of models trained before the Gabor jets (their metadata names no blocks).
 SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
