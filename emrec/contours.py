@@ -31,6 +31,15 @@ class EdgeOptions:
         ROI2 kept the ROI1 gain but lost emotion accuracy (35.20%): ROI2 gains most from 7.
     fallback_blur_roi2 : ROI2's kernel for a second pass where the first pass's lips are
         doubtful (detect_contours); 0 = none.
+    median_blurs_roi2 : ROI2's kernels of further passes; the ROI2 points are the median of every
+        pass's points (ContourResult.passes, points.contour_points). Not in the thesis's words,
+        which take the median of the corresponding parameters of the two facial halves "to avoid
+        detecting errors" (5.2.2); here the median is over edge passes: a lip, lip corner or nose
+        edge that one blur loses or merges with a fold or shadow is outvoted by the two others.
+        (5, 9) with the first pass's 7: taiwanese accuracy by distances 37.60% -> 38.79% (10 seeds;
+        3 seeds 38.10% -> 39.00%), by angles 36.03% -> 37.9%; ROI2 point error against dlib's
+        points on taiwanese 0.095 -> 0.090. (3, 5, 9, 11) erred less against dlib (0.087) but
+        gave 37.85% (3 seeds); a choice of one pass by a plausibility score 37.6-38.6%.
     low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
         edge_share is 0).
     closing : side of the square kernel of the morphological closing that links broken edges.
@@ -46,6 +55,7 @@ class EdgeOptions:
     blur: int = 7
     blur_roi2: int | None = None
     fallback_blur_roi2: int = 5
+    median_blurs_roi2: tuple[int, ...] = (5, 9)
     low: int = 40
     high: int = 110
     closing: int = 3
@@ -66,6 +76,8 @@ class ContourResult:
     wrinkles : {"roi1": 0/1, "roi2": 0/1} the wrinkle states (Table 5.4).
     regions : the zones used, division lines placed on this face.
     sources : {component name: indices (in contours[roi]) of the contours its main piece comes from}.
+    passes : the further ROI2 passes (EdgeOptions.median_blurs_roi2), each a whole result with
+        the same ROI1; points.contour_points takes the median of their points and this one's.
     """
 
     edges: dict[str, np.ndarray]
@@ -76,6 +88,7 @@ class ContourResult:
     wrinkles: dict[str, int]
     regions: Regions
     sources: dict[str, frozenset[int]] = field(default_factory=dict)
+    passes: tuple[ContourResult, ...] = ()
 
 
 def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
@@ -312,13 +325,22 @@ def detect_contours(
         keeps the thesis's fixed lines.
     Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
+    ROI2 is then run at each of options.median_blurs_roi2 (ContourResult.passes), ROI1's edges
+    reused: the points are the median of the passes' (points.contour_points).
     """
     result = _detect_contours(face_grey, regions, options, adaptive)
+    roi1_edges = result.edges["roi1"]
     fallback = options.fallback_blur_roi2
     if fallback and fallback != (options.blur_roi2 or options.blur) and _doubtful_roi2(result):
-        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive)
+        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, roi1_edges)
         if not _doubtful_roi2(again):
             result = again
+    if options.median_blurs_roi2:
+        passes = tuple(
+            _detect_contours(face_grey, regions, replace(options, blur_roi2=b), adaptive, roi1_edges)
+            for b in options.median_blurs_roi2
+        )
+        result = replace(result, passes=passes)
     return result
 
 
@@ -336,14 +358,21 @@ def _doubtful_roi2(result: ContourResult) -> bool:
     return bool(p["9.15"][1] >= p["8.1"][1])
 
 
-def _detect_contours(face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool) -> ContourResult:
+def _detect_contours(
+    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, roi1_edges: np.ndarray | None = None
+) -> ContourResult:
+    """One pass of the contour steps; roi1_edges: ROI1's edge map of an earlier pass of the same
+    options but ROI2's blur (a second ROI2 pass does not redo ROI1's Canny)."""
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
     edges = {
         roi: edge_map(pixels, options if roi == "roi1" or options.blur_roi2 is None else replace(options, blur=options.blur_roi2),
                       _shifted(regions.permitted[roi], offset))
         for roi, (pixels, offset) in rois.items()
+        if roi == "roi2" or roi1_edges is None
     }
+    if roi1_edges is not None:
+        edges = {"roi1": roi1_edges, **edges}
     fixed = regions
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)

@@ -7,7 +7,7 @@ eye, 3.12 / 3.8 outer / inner corner of the right eye.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -137,8 +137,30 @@ def _densest_row(points: np.ndarray) -> float:
 def contour_points(result: ContourResult) -> FeaturePoints:
     """Locate the 19 points on the components of the contour step.
 
+    Where the result has further ROI2 passes (ContourResult.passes), each pass's points are
+    located and the median of those found is returned: the thesis's median of corresponding
+    measurements "to avoid detecting errors" (5.2.2), taken over edge passes rather than facial
+    halves (see contours.EdgeOptions.median_blurs_roi2). ROI1 is the same in every pass. A pass
+    whose points fail is left out; where all fail, the first pass's error is raised.
+
     Raises StepError (feature detection) naming each component that has no contour.
     """
+    if result.passes:
+        first = replace(result, passes=())
+        found, error = [], None
+        for r in (first, *result.passes):
+            try:
+                found.append(_points(r).as_array())
+            except StepError as exc:
+                error = error or exc
+        if not found:
+            raise error
+        return FeaturePoints.from_array(np.median(np.stack(found), axis=0))
+    return _points(result)
+
+
+def _points(result: ContourResult) -> FeaturePoints:
+    """contour_points on one pass."""
     missing = [name.replace("_", " ") for name, pts in result.components.items() if len(pts) == 0]
     if missing:
         raise StepError(STEP_FEATURE_DETECTION, "no contour found for the " + ", ".join(missing))
