@@ -31,31 +31,24 @@ class EdgeOptions:
         ROI2 kept the ROI1 gain but lost emotion accuracy (35.20%): ROI2 gains most from 7.
     fallback_blur_roi2 : ROI2's kernel for a second pass where the first pass's lips are
         doubtful (detect_contours); 0 = none.
-    median_blurs_roi2 : ROI2's kernels of further passes; the ROI2 points are the median of every
+    roi2_passes : (blur, closing) of further ROI2 passes; the points are the median of every
         pass's points (ContourResult.passes, points.contour_points). Not in the thesis's words,
         which take the median of the corresponding parameters of the two facial halves "to avoid
         detecting errors" (5.2.2); here the median is over edge passes: a lip, lip corner or nose
-        edge that one blur loses or merges with a fold or shadow is outvoted by the two others.
-        (5, 9) with the first pass's 7: taiwanese accuracy by distances 37.60% -> 38.79% (10 seeds;
-        3 seeds 38.10% -> 39.00%), by angles 36.03% -> 37.9%; ROI2 point error against dlib's
-        points on taiwanese 0.095 -> 0.090. (3, 5, 9, 11) erred less against dlib (0.087) but
-        gave 37.85% (3 seeds); a choice of one pass by a plausibility score 37.6-38.6%.
-    low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
-        edge_share is 0).
-    closing : side of the square kernel of the morphological closing that links broken edges.
-    edge_share : the high threshold is set per ROI so that this share of the permitted zone's
-        pixels has a stronger gradient; low = low_ratio * high. The thesis "chose thresholds by
-        experiments" on one database (5.2.2); fixed numbers fail on faces of other contrast (a
-        face before a white background is dark after the global equalisation and gives almost
-        no edges: most frl_london faces lost brows and mouth), a share adapts to each face.
-    low_ratio : low / high (40 / 110 of the fixed thresholds).
-    min_high : the high threshold never drops below this, so a flat ROI does not turn its noise into contours.
+        edge that one pass loses, or merges with a fold or shadow, is outvoted by the two others.
+        Taiwanese accuracy by distances (3 seeds / 10 seeds), with the first pass's blur 7 and
+        closing 3: none 38.10% / 37.60%; blurs 5 and 9 (closing 3) 39.00% / 38.79%; (5, 5) and
+        (9, 1), the lighter blur with the larger closing and the stronger without one, 39.42% / 40.13% (by
+        angles 36.03% -> 38.84%, 10 seeds); ROI2 points against dlib's on taiwanese 0.095 ->
+        0.089 NME. Blurs 3, 5, 9, 11 erred less against dlib (0.087) but gave 37.85% (3 seeds);
+        choosing one pass by a plausibility score 37.6-38.6%; the wrinkle state by a majority
+        of the passes 38.94% (3 seeds; the first pass's is kept).
     """
 
     blur: int = 7
     blur_roi2: int | None = None
     fallback_blur_roi2: int = 5
-    median_blurs_roi2: tuple[int, ...] = (5, 9)
+    roi2_passes: tuple[tuple[int, int], ...] = ((5, 5), (9, 1))
     low: int = 40
     high: int = 110
     closing: int = 3
@@ -76,7 +69,7 @@ class ContourResult:
     wrinkles : {"roi1": 0/1, "roi2": 0/1} the wrinkle states (Table 5.4).
     regions : the zones used, division lines placed on this face.
     sources : {component name: indices (in contours[roi]) of the contours its main piece comes from}.
-    passes : the further ROI2 passes (EdgeOptions.median_blurs_roi2), each a whole result with
+    passes : the further ROI2 passes (EdgeOptions.roi2_passes), each a whole result with
         the same ROI1; points.contour_points takes the median of their points and this one's.
     """
 
@@ -325,7 +318,7 @@ def detect_contours(
         keeps the thesis's fixed lines.
     Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
-    ROI2 is then run at each of options.median_blurs_roi2 (ContourResult.passes), ROI1's edges
+    ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's edges
     reused: the points are the median of the passes' (points.contour_points).
     """
     result = _detect_contours(face_grey, regions, options, adaptive)
@@ -335,10 +328,10 @@ def detect_contours(
         again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, roi1_edges)
         if not _doubtful_roi2(again):
             result = again
-    if options.median_blurs_roi2:
+    if options.roi2_passes:
         passes = tuple(
-            _detect_contours(face_grey, regions, replace(options, blur_roi2=b), adaptive, roi1_edges)
-            for b in options.median_blurs_roi2
+            _detect_contours(face_grey, regions, replace(options, blur_roi2=b, closing=k), adaptive, roi1_edges)
+            for b, k in options.roi2_passes
         )
         result = replace(result, passes=passes)
     return result

@@ -140,7 +140,7 @@ def contour_points(result: ContourResult) -> FeaturePoints:
     Where the result has further ROI2 passes (ContourResult.passes), each pass's points are
     located and the median of those found is returned: the thesis's median of corresponding
     measurements "to avoid detecting errors" (5.2.2), taken over edge passes rather than facial
-    halves (see contours.EdgeOptions.median_blurs_roi2). ROI1 is the same in every pass. A pass
+    halves (see contours.EdgeOptions.roi2_passes). ROI1 is the same in every pass. A pass
     whose points fail is left out; where all fail, the first pass's error is raised.
 
     Raises StepError (feature detection) naming each component that has no contour.
