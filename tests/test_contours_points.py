@@ -158,3 +158,29 @@ def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
     # Without the fallback the result is the single pass's.
     single = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0))
     assert set(single.components) == set(result.components)
+
+
+def test_roi2_points_are_the_median_of_the_passes(analysed):
+    """EdgeOptions.roi2_passes: each pass re-runs ROI2 only (ROI1's edges and points are the
+    first pass's), and the points are the median of the passes' points."""
+    from dataclasses import replace
+
+    from emrec.contours import EdgeOptions
+
+    _, result, points = analysed
+    assert len(result.passes) == len(EdgeOptions().roi2_passes)
+    for p in result.passes:
+        assert np.array_equal(p.edges["roi1"], result.edges["roi1"])
+        assert not p.passes
+    each = []
+    for r in (replace(result, passes=()), *result.passes):
+        try:
+            each.append(contour_points(r).as_array())
+        except StepError:
+            pass  # a pass whose points fail (its mouth too narrow, say) is left out of the median
+    assert each
+    np.testing.assert_allclose(points.as_array(), np.median(np.stack(each), axis=0))
+    # ROI1's points are the same in every pass.
+    np.testing.assert_array_equal(points.as_array()[: len(POINT_IDS) - 5], each[0][: len(POINT_IDS) - 5])
+    # Without further passes the result is the single pass's.
+    assert not detect_contours(acquire_face(read_image(FIXTURES[0])).grey, options=EdgeOptions(roi2_passes=())).passes
