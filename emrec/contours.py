@@ -318,19 +318,19 @@ def detect_contours(
         keeps the thesis's fixed lines.
     Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
-    ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's edges
+    ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's results
     reused: the points are the median of the passes' (points.contour_points).
     """
     result = _detect_contours(face_grey, regions, options, adaptive)
-    roi1_edges = result.edges["roi1"]
+    first = result
     fallback = options.fallback_blur_roi2
     if fallback and fallback != (options.blur_roi2 or options.blur) and _doubtful_roi2(result):
-        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, roi1_edges)
+        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, first)
         if not _doubtful_roi2(again):
             result = again
     if options.roi2_passes:
         passes = tuple(
-            _detect_contours(face_grey, regions, replace(options, blur_roi2=b, closing=k), adaptive, roi1_edges)
+            _detect_contours(face_grey, regions, replace(options, blur_roi2=b, closing=k), adaptive, first)
             for b, k in options.roi2_passes
         )
         result = replace(result, passes=passes)
@@ -352,26 +352,40 @@ def _doubtful_roi2(result: ContourResult) -> bool:
 
 
 def _detect_contours(
-    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, roi1_edges: np.ndarray | None = None
+    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, first: ContourResult | None = None
 ) -> ContourResult:
-    """One pass of the contour steps; roi1_edges: ROI1's edge map of an earlier pass of the same
-    options but ROI2's blur (a second ROI2 pass does not redo ROI1's Canny)."""
+    """One pass of the contour steps. first: an earlier pass whose ROI1 is reused (its edges,
+    contours, permitted contours and wrinkles), for a further ROI2 pass of other ROI2 options;
+    ROI1's rules do not depend on ROI2, so that redoing them would give the same."""
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
     edges = {
         roi: edge_map(pixels, options if roi == "roi1" or options.blur_roi2 is None else replace(options, blur=options.blur_roi2),
                       _shifted(regions.permitted[roi], offset))
         for roi, (pixels, offset) in rois.items()
-        if roi == "roi2" or roi1_edges is None
+        if roi == "roi2" or first is None
     }
-    if roi1_edges is not None:
-        edges = {"roi1": roi1_edges, **edges}
+    if first is not None:
+        edges = {"roi1": first.edges["roi1"], **edges}
     fixed = regions
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
     candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
+        if roi == "roi1" and first is not None:
+            found = contours[roi] = first.contours[roi]
+            permitted[roi], wrinkle_contours[roi], wrinkles[roi] = first.permitted[roi], first.wrinkle_contours[roi], first.wrinkles[roi]
+            if found:
+                # The same contours as the first pass's rules chose (the zones Algorithm 3 and the
+                # wrinkle rule test do not move with the division lines).
+                ok, wrinkle = {id(c) for c in permitted[roi]}, {id(c) for c in wrinkle_contours[roi]}
+                sizes = np.array([len(c) for c in found])
+                starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+                used = np.array([i for i, c in enumerate(found) if id(c) in ok and id(c) not in wrinkle and len(c) > COMPONENT_MIN_POINTS],
+                                dtype=np.intp)
+                candidates[roi] = (np.vstack(found), sizes, starts, used)
+            continue
         found = contours[roi] = find_contours(edges[roi], offset)
         if not found:
             permitted[roi], wrinkle_contours[roi], wrinkles[roi] = [], [], 0

@@ -392,8 +392,9 @@ class Recognizer:
             face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
             timings["face_acquisition"] += _ms(t)
             t = time.perf_counter()
-            # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
-            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+            # The contour step runs for both backends: its wrinkle zones give the wrinkle states
+            # (the first pass's; the further ROI2 passes only serve the contour points).
+            contours = detect_contours(face.grey, options=replace(self.edges, roi2_passes=()), adaptive=self.adaptive_lines)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
         t = time.perf_counter()
