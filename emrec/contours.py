@@ -31,21 +31,24 @@ class EdgeOptions:
         ROI2 kept the ROI1 gain but lost emotion accuracy (35.20%): ROI2 gains most from 7.
     fallback_blur_roi2 : ROI2's kernel for a second pass where the first pass's lips are
         doubtful (detect_contours); 0 = none.
-    low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
-        edge_share is 0).
-    closing : side of the square kernel of the morphological closing that links broken edges.
-    edge_share : the high threshold is set per ROI so that this share of the permitted zone's
-        pixels has a stronger gradient; low = low_ratio * high. The thesis "chose thresholds by
-        experiments" on one database (5.2.2); fixed numbers fail on faces of other contrast (a
-        face before a white background is dark after the global equalisation and gives almost
-        no edges: most frl_london faces lost brows and mouth), a share adapts to each face.
-    low_ratio : low / high (40 / 110 of the fixed thresholds).
-    min_high : the high threshold never drops below this, so a flat ROI does not turn its noise into contours.
+    roi2_passes : (blur, closing) of further ROI2 passes; the points are the median of every
+        pass's points (ContourResult.passes, points.contour_points). Not in the thesis's words,
+        which take the median of the corresponding parameters of the two facial halves "to avoid
+        detecting errors" (5.2.2); here the median is over edge passes: a lip, lip corner or nose
+        edge that one pass loses, or merges with a fold or shadow, is outvoted by the two others.
+        Taiwanese accuracy by distances (3 seeds / 10 seeds), with the first pass's blur 7 and
+        closing 3: none 38.10% / 37.60%; blurs 5 and 9 (closing 3) 39.00% / 38.79%; (5, 5) and
+        (9, 1), the lighter blur with the larger closing and the stronger without one, 39.42% / 40.13% (by
+        angles 36.03% -> 38.84%, 10 seeds); ROI2 points against dlib's on taiwanese 0.095 ->
+        0.089 NME. Blurs 3, 5, 9, 11 erred less against dlib (0.087) but gave 37.85% (3 seeds);
+        choosing one pass by a plausibility score 37.6-38.6%; the wrinkle state by a majority
+        of the passes 38.94% (3 seeds; the first pass's is kept).
     """
 
     blur: int = 7
     blur_roi2: int | None = None
     fallback_blur_roi2: int = 5
+    roi2_passes: tuple[tuple[int, int], ...] = ((5, 5), (9, 1))
     low: int = 40
     high: int = 110
     closing: int = 3
@@ -66,6 +69,8 @@ class ContourResult:
     wrinkles : {"roi1": 0/1, "roi2": 0/1} the wrinkle states (Table 5.4).
     regions : the zones used, division lines placed on this face.
     sources : {component name: indices (in contours[roi]) of the contours its main piece comes from}.
+    passes : the further ROI2 passes (EdgeOptions.roi2_passes), each a whole result with
+        the same ROI1; points.contour_points takes the median of their points and this one's.
     """
 
     edges: dict[str, np.ndarray]
@@ -76,6 +81,7 @@ class ContourResult:
     wrinkles: dict[str, int]
     regions: Regions
     sources: dict[str, frozenset[int]] = field(default_factory=dict)
+    passes: tuple[ContourResult, ...] = ()
 
 
 def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
@@ -312,13 +318,22 @@ def detect_contours(
         keeps the thesis's fixed lines.
     Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
+    ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's results
+    reused: the points are the median of the passes' (points.contour_points).
     """
     result = _detect_contours(face_grey, regions, options, adaptive)
+    first = result
     fallback = options.fallback_blur_roi2
     if fallback and fallback != (options.blur_roi2 or options.blur) and _doubtful_roi2(result):
-        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive)
+        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, first)
         if not _doubtful_roi2(again):
             result = again
+    if options.roi2_passes:
+        passes = tuple(
+            _detect_contours(face_grey, regions, replace(options, blur_roi2=b, closing=k), adaptive, first)
+            for b, k in options.roi2_passes
+        )
+        result = replace(result, passes=passes)
     return result
 
 
@@ -336,20 +351,41 @@ def _doubtful_roi2(result: ContourResult) -> bool:
     return bool(p["9.15"][1] >= p["8.1"][1])
 
 
-def _detect_contours(face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool) -> ContourResult:
+def _detect_contours(
+    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, first: ContourResult | None = None
+) -> ContourResult:
+    """One pass of the contour steps. first: an earlier pass whose ROI1 is reused (its edges,
+    contours, permitted contours and wrinkles), for a further ROI2 pass of other ROI2 options;
+    ROI1's rules do not depend on ROI2, so that redoing them would give the same."""
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
     edges = {
         roi: edge_map(pixels, options if roi == "roi1" or options.blur_roi2 is None else replace(options, blur=options.blur_roi2),
                       _shifted(regions.permitted[roi], offset))
         for roi, (pixels, offset) in rois.items()
+        if roi == "roi2" or first is None
     }
+    if first is not None:
+        edges = {"roi1": first.edges["roi1"], **edges}
     fixed = regions
     if adaptive:
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
     candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
+        if roi == "roi1" and first is not None:
+            found = contours[roi] = first.contours[roi]
+            permitted[roi], wrinkle_contours[roi], wrinkles[roi] = first.permitted[roi], first.wrinkle_contours[roi], first.wrinkles[roi]
+            if found:
+                # The same contours as the first pass's rules chose (the zones Algorithm 3 and the
+                # wrinkle rule test do not move with the division lines).
+                ok, wrinkle = {id(c) for c in permitted[roi]}, {id(c) for c in wrinkle_contours[roi]}
+                sizes = np.array([len(c) for c in found])
+                starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+                used = np.array([i for i, c in enumerate(found) if id(c) in ok and id(c) not in wrinkle and len(c) > COMPONENT_MIN_POINTS],
+                                dtype=np.intp)
+                candidates[roi] = (np.vstack(found), sizes, starts, used)
+            continue
         found = contours[roi] = find_contours(edges[roi], offset)
         if not found:
             permitted[roi], wrinkle_contours[roi], wrinkles[roi] = [], [], 0
