@@ -374,17 +374,8 @@ def _detect_contours(
     candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
         if roi == "roi1" and first is not None:
-            found = contours[roi] = first.contours[roi]
-            permitted[roi], wrinkle_contours[roi], wrinkles[roi] = first.permitted[roi], first.wrinkle_contours[roi], first.wrinkles[roi]
-            if found:
-                # The same contours as the first pass's rules chose (the zones Algorithm 3 and the
-                # wrinkle rule test do not move with the division lines).
-                ok, wrinkle = {id(c) for c in permitted[roi]}, {id(c) for c in wrinkle_contours[roi]}
-                sizes = np.array([len(c) for c in found])
-                starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
-                used = np.array([i for i, c in enumerate(found) if id(c) in ok and id(c) not in wrinkle and len(c) > COMPONENT_MIN_POINTS],
-                                dtype=np.intp)
-                candidates[roi] = (np.vstack(found), sizes, starts, used)
+            contours[roi], permitted[roi] = first.contours[roi], first.permitted[roi]
+            wrinkle_contours[roi], wrinkles[roi] = first.wrinkle_contours[roi], first.wrinkles[roi]
             continue
         found = contours[roi] = find_contours(edges[roi], offset)
         if not found:
@@ -416,8 +407,16 @@ def _detect_contours(
         # half-height and centre lines into brows / eyes or nose / mouth (Figures 5.6, 5.7).
         used = np.flatnonzero(is_permitted & ~is_wrinkle & (sizes > COMPONENT_MIN_POINTS))
         candidates[roi] = (pts, sizes, starts, used)
-    built = _components(contours, candidates, regions)
-    if adaptive and regions.brow_eye_y != fixed.brow_eye_y and any(
+    if first is not None:
+        # ROI1's components and brow / eye line are the first pass's: the same edges give the same
+        # line (adapt_regions reads ROI1's rows for it), components and, where a brow is missing,
+        # the same return to the fixed line below. Only ROI2's are built.
+        regions = regions.with_lines(first.regions.brow_eye_y, regions.nose_mouth_y)
+        built = _components(contours, candidates, regions)
+        built.update({name: (first.components[name], first.sources[name]) for name in ROI1_COMPONENTS})
+    else:
+        built = _components(contours, candidates, regions)
+    if first is None and adaptive and regions.brow_eye_y != fixed.brow_eye_y and any(
         len(built[b][0]) == 0 or np.ptp(built[b][0][:, 0]) < COMPONENT_MIN_WIDTH * FACE_WIDTH for b in ("right_brow", "left_brow")
     ):
         # A brow missing above the adapted line: where brows and eyes nearly touch (lowered

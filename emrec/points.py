@@ -14,6 +14,7 @@ import numpy as np
 from .constants import CORNER_GAP, CORNER_MIN_SHARE, EYE_CORNER_SPREAD, MIDDLE_TOLERANCE
 from .contours import ContourResult
 from .errors import STEP_FEATURE_DETECTION, StepError
+from .regions import ROI1_COMPONENTS, ROI2_COMPONENTS
 
 #: The 19 points of the thesis, in MPEG-4 numbering.
 POINT_IDS: tuple[str, ...] = (
@@ -137,34 +138,74 @@ def _densest_row(points: np.ndarray) -> float:
 def contour_points(result: ContourResult) -> FeaturePoints:
     """Locate the 19 points on the components of the contour step.
 
-    Where the result has further ROI2 passes (ContourResult.passes), each pass's points are
+    Where the result has further ROI2 passes (ContourResult.passes), each pass's ROI2 points are
     located and the median of those found is returned: the thesis's median of corresponding
     measurements "to avoid detecting errors" (5.2.2), taken over edge passes rather than facial
-    halves (see contours.EdgeOptions.roi2_passes). ROI1 is the same in every pass. A pass
-    whose points fail is left out; where all fail, the first pass's error is raised.
+    halves (see contours.EdgeOptions.roi2_passes). ROI1 is the same in every pass, so its points
+    are located once. A pass whose points fail is left out; where all fail, the first pass's
+    error is raised.
 
     Raises StepError (feature detection) naming each component that has no contour.
     """
-    if result.passes:
-        first = replace(result, passes=())
-        found, error = [], None
-        for r in (first, *result.passes):
-            try:
-                found.append(_points(r).as_array())
-            except StepError as exc:
-                error = error or exc
-        if not found:
-            raise error
-        return FeaturePoints.from_array(np.median(np.stack(found), axis=0))
-    return _points(result)
+    if not result.passes:
+        return _points(result)
+    first = replace(result, passes=())
+    try:
+        upper = _upper_points(first.components)
+    except StepError:
+        return _points(first)  # ROI1 fails in every pass: raises the first pass's whole error
+    found = []
+    for r in (first, *result.passes):
+        try:
+            lower = _lower_points(r.components)
+        except StepError:
+            continue
+        found.append(np.array([lower[pid] for pid in LOWER_POINT_IDS], dtype=np.float64))
+    if not found:
+        return _points(first)  # raises the first pass's error
+    p = {**upper, **dict(zip(LOWER_POINT_IDS, np.median(np.stack(found), axis=0)))}
+    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+
+
+#: The points of ROI2 (nose and mouth), the ones the further ROI2 passes vary.
+LOWER_POINT_IDS = ("8.1", "8.2", "8.3", "8.4", "9.15")
 
 
 def _points(result: ContourResult) -> FeaturePoints:
-    """contour_points on one pass."""
-    missing = [name.replace("_", " ") for name, pts in result.components.items() if len(pts) == 0]
+    """contour_points on one pass, every component's problem named at once."""
+    c = result.components
+    missing = [name.replace("_", " ") for name, pts in c.items() if len(pts) == 0]
     if missing:
         raise StepError(STEP_FEATURE_DETECTION, "no contour found for the " + ", ".join(missing))
-    c = result.components
+    p = {**_locate_upper(c), **_locate_lower(c)}
+    problems = _upper_problems(c, p) + _lower_problems(p)
+    if problems:
+        raise StepError(STEP_FEATURE_DETECTION, "; ".join(problems))
+    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+
+
+def _upper_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The brow and eye points; StepError where a component is missing or they are implausible."""
+    return _checked(c, ROI1_COMPONENTS, _locate_upper, _upper_problems)
+
+
+def _lower_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The mouth and nose points; StepError where a component is missing or they are implausible."""
+    return _checked(c, ROI2_COMPONENTS, _locate_lower, lambda _, p: _lower_problems(p))
+
+
+def _checked(c: dict[str, np.ndarray], names: tuple[str, ...], locate, problems) -> dict[str, np.ndarray]:
+    missing = [name.replace("_", " ") for name in names if len(c[name]) == 0]
+    if missing:
+        raise StepError(STEP_FEATURE_DETECTION, "no contour found for the " + ", ".join(missing))
+    p = locate(c)
+    found = problems(c, p)
+    if found:
+        raise StepError(STEP_FEATURE_DETECTION, "; ".join(found))
+    return p
+
+
+def _locate_upper(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     p: dict[str, np.ndarray] = {}
     # Brows: the outer and inner ends, then the top at the middle (Algorithm 4 and equation 5.1:
     # 4.4.x = (4.2.x + 4.6.x) / 2, not the brow's highest point, which in sad faces is the inner end).
@@ -194,6 +235,11 @@ def _points(result: ContourResult) -> FeaturePoints:
             p[outer], p[inner] = left, right
         p[top] = middle_extreme(lids, mid, upper=True)
         p[bottom] = middle_extreme(lids, mid, upper=False)
+    return p
+
+
+def _locate_lower(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    p: dict[str, np.ndarray] = {}
     # Mouth: the corners on the lip line, then the upper and lower lip in the middle of the corners.
     mouth = c["mouth"]
     lip_line = _densest_row(mouth)
@@ -205,8 +251,7 @@ def _points(result: ContourResult) -> FeaturePoints:
     p["8.2"] = middle_extreme(lips, mid, upper=False)
     # Nose: the lowest point of the nose component near the mouth's middle line.
     p["9.15"] = middle_extreme(c["nose"], mid, upper=False, tolerance=6)
-    _check_plausible(c, p)
-    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+    return p
 
 
 #: Smallest height of a brow's middle (4.3, 4.4) above its upper lid (3.1, 3.2), face pixels
@@ -222,8 +267,8 @@ MIN_MOUTH_WIDTH = 0.15
 NOSE_LIP_OVERLAP = 3
 
 
-def _check_plausible(c: dict[str, np.ndarray], p: dict[str, np.ndarray]) -> None:
-    """Refuse points that can't be the features (never a silent wrong answer), naming why."""
+def _upper_problems(c: dict[str, np.ndarray], p: dict[str, np.ndarray]) -> list[str]:
+    """Why brow and eye points can't be the features (never a silent wrong answer)."""
     from .constants import FACE_WIDTH
 
     problems = []
@@ -233,10 +278,17 @@ def _check_plausible(c: dict[str, np.ndarray], p: dict[str, np.ndarray]) -> None
         width = np.ptp(c[f"{side}_eye"][:, 0])
         if width < MIN_EYE_WIDTH * FACE_WIDTH:
             problems.append(f"the {side} eye is {width:.0f} px wide, too narrow for an eye")
+    return problems
+
+
+def _lower_problems(p: dict[str, np.ndarray]) -> list[str]:
+    """Why mouth and nose points can't be the features."""
+    from .constants import FACE_WIDTH
+
+    problems = []
     width = abs(p["8.3"][0] - p["8.4"][0])
     if width < MIN_MOUTH_WIDTH * FACE_WIDTH:
         problems.append(f"the mouth is {width:.0f} px wide, too narrow for a mouth")
     if p["9.15"][1] > p["8.1"][1] + NOSE_LIP_OVERLAP:
         problems.append("the nose's lowest point is below the upper lip")
-    if problems:
-        raise StepError(STEP_FEATURE_DETECTION, "; ".join(problems))
+    return problems
