@@ -41,8 +41,8 @@ class DetectorOptions:
 
     scale_factor, min_neighbors : the arguments of detectMultiScale.
     min_face_fraction : smallest face searched, as a share of the image's shorter side.
-    detection_min_px : the image is shrunk (for detection only, by a whole factor) until the
-        smallest face searched is about this many pixels (at least); the cascade's own window is 24 px, so detection costs about the same
+    detection_min_px : the image is shrunk (for detection only) until the smallest face searched
+        is this many pixels; the cascade's own window is 24 px, so detection costs about the same
         on a 1024x681 photo as on a thumbnail. None detects at full resolution, as the thesis did
         (see thesis()).
     retry : where the search finds nothing on the shrunk image, search again at the thesis's 10%
@@ -229,10 +229,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions())
     min_side = max(24, int(round(min(h, w) * options.min_face_fraction)))
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
-        # Shrunk by the whole factor that leaves the smallest face searched at least
-        # detection_min_px: area averaging by a whole factor is OpenCV's fast path (0.2 ms on a
-        # 1024x681 image, where the exact factor took 0.8 ms).
-        scale = 1.0 / (min_side // options.detection_min_px)
+        scale = options.detection_min_px / min_side
     boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors, max(24, int(round(min_side * scale))))
     if not boxes and options.retry and scale < 1.0:
         scale = min(1.0, 2 * scale)
