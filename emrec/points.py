@@ -173,14 +173,9 @@ LOWER_POINT_IDS = ("8.1", "8.2", "8.3", "8.4", "9.15")
 
 def _points(result: ContourResult) -> FeaturePoints:
     """contour_points on one pass, every component's problem named at once."""
-    c = result.components
-    missing = [name.replace("_", " ") for name, pts in c.items() if len(pts) == 0]
-    if missing:
-        raise StepError(STEP_FEATURE_DETECTION, "no contour found for the " + ", ".join(missing))
-    p = {**_locate_upper(c), **_locate_lower(c)}
-    problems = _upper_problems(c, p) + _lower_problems(p)
-    if problems:
-        raise StepError(STEP_FEATURE_DETECTION, "; ".join(problems))
+    p = _checked(result.components, tuple(result.components),
+                 lambda c: {**_locate_upper(c), **_locate_lower(c)},
+                 lambda c, p: _upper_problems(c, p) + _lower_problems(p))
     return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
 
 
