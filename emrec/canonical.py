@@ -31,8 +31,8 @@ CANONICAL_IOD = 0.36 * CANONICAL_SIZE
 #: HOG of the canonical face: 8x8-pixel cells, 2x2-cell blocks, 9 orientations (Dalal and Triggs).
 HOG = dict(win_size=(CANONICAL_SIZE, CANONICAL_SIZE), block_size=(16, 16), block_stride=(8, 8), cell_size=(8, 8), nbins=9)
 #: Gabor jets at the points (the classic expression features of Lyons et al. 1998 and Zhang et al.
-#: 1998): 5 wavelengths, an octave apart in half-octave steps from 4 px (the finest furrow the
-#: 128 px face shows) to 16 px (a brow or lip), 8 orientations, sigma 0.56 wavelengths (about one
+#: 1998): 5 wavelengths in half-octave steps from 4 px (the finest furrow the 128 px face
+#: shows) to 16 px (a brow or lip), 8 orientations, sigma 0.56 wavelengths (about one
 #: octave of bandwidth), in a 31x31 window.
 GABOR = dict(wavelengths=(4.0, 5.66, 8.0, 11.3, 16.0), orientations=8, sigma_per_wavelength=0.56, half=15)
 
@@ -100,8 +100,8 @@ def canonical_face(grey: np.ndarray, mpeg4: np.ndarray, points: np.ndarray | Non
         half = 1.1 * CANONICAL_SIZE / scale
         x0, y0 = np.maximum(np.floor(centre - half), 0).astype(int)
         x1, y1 = np.minimum(np.ceil(centre + half), (grey.shape[1], grey.shape[0])).astype(int)
-        # Shrunk by a whole factor to 0.6-1.4x the canonical scale (the warp does the rest):
-        # area averaging by a whole factor takes OpenCV's fast path, 0.03-0.3 ms where shrinking
+        # Shrunk by a whole factor, which leaves the warp a scale of about 0.55-1.4: area
+        # averaging by a whole factor takes OpenCV's fast path, 0.03-0.3 ms where shrinking
         # to exactly 1.2x the canonical scale took ~0.9 ms on a 1024x681 image's face.
         factor = max(2, round(1.0 / (1.2 * scale)))
         shrink = 1.0 / factor
