@@ -31,6 +31,16 @@ class EdgeOptions:
         ROI2 kept the ROI1 gain but lost emotion accuracy (35.20%): ROI2 gains most from 7.
     fallback_blur_roi2 : ROI2's kernel for a second pass where the first pass's lips are
         doubtful (detect_contours); 0 = none.
+    low, high : Canny's hysteresis thresholds on the equalised face (used as they are when
+        edge_share is 0).
+    closing : side of the square kernel of the morphological closing that links broken edges.
+    edge_share : the high threshold is set per ROI so that this share of the permitted zone's
+        pixels has a stronger gradient; low = low_ratio * high. The thesis "chose thresholds by
+        experiments" on one database (5.2.2); fixed numbers fail on faces of other contrast (a
+        face before a white background is dark after the global equalisation and gives almost
+        no edges: most frl_london faces lost brows and mouth), a share adapts to each face.
+    low_ratio : low / high (40 / 110 of the fixed thresholds).
+    min_high : the high threshold never drops below this, so a flat ROI does not turn its noise into contours.
     roi2_passes : (blur, closing) of further ROI2 passes; the points are the median of every
         pass's points (ContourResult.passes, points.contour_points). Not in the thesis's words,
         which take the median of the corresponding parameters of the two facial halves "to avoid

@@ -81,13 +81,12 @@ def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = 
     """The single-phase classifier on the feature blocks (default SINGLE_BLOCKS, which the model's
     metadata "single_features" names): block-scaled features, a linear SVM with balanced class
     weights (neutral is the rarest class of the taiwanese set, 6%, and the commonest face a robot sees)."""
-    X = np.vstack([single_vector(f, blocks) for f in faces])
-    yy = np.asarray(y)
     if mirrored:
-        X = np.vstack([X, np.vstack([single_vector(f.mirrored(), blocks) for f in faces])])
-        yy = np.concatenate([yy, yy])
-    sizes = [len(_BLOCK_VECTORS[b](faces[0])) for b in blocks]
-    scaler = _block_scaler(X, sizes, [SINGLE_BLOCKS[b] for b in blocks])
+        faces = list(faces) + [f.mirrored() for f in faces]
+        y = np.concatenate([y, y])
+    parts = [np.vstack([_BLOCK_VECTORS[b](f) for f in faces]) for b in blocks]
+    X, yy = np.hstack(parts), np.asarray(y)
+    scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
     svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000)
     svm.fit(scaler.transform(X), yy)
     how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")

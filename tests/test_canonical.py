@@ -10,9 +10,9 @@ from emrec import Recognizer
 from emrec.canonical import (
     CANONICAL_ANCHORS,
     CANONICAL_SIZE,
-    anchors,
-    CanonicalFace,
     GABOR,
+    CanonicalFace,
+    anchors,
     canonical_face,
     gabor_vector,
     shape_vector,
