@@ -81,6 +81,9 @@ class ContourResult:
     sources : {component name: indices (in contours[roi]) of the contours its main piece comes from}.
     passes : the further ROI2 passes (EdgeOptions.roi2_passes), each a whole result with
         the same ROI1; points.contour_points takes the median of their points and this one's.
+    located : this pass's 19 points (points.FeaturePoints) where the lip check of
+        detect_contours already located them, so that points.contour_points doesn't again;
+        None where it didn't or they failed.
     """
 
     edges: dict[str, np.ndarray]
@@ -92,6 +95,7 @@ class ContourResult:
     regions: Regions
     sources: dict[str, frozenset[int]] = field(default_factory=dict)
     passes: tuple[ContourResult, ...] = ()
+    located: object | None = field(default=None, compare=False, repr=False)
 
 
 def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
@@ -334,10 +338,14 @@ def detect_contours(
     result = _detect_contours(face_grey, regions, options, adaptive)
     first = result
     fallback = options.fallback_blur_roi2
-    if fallback and fallback != (options.blur_roi2 or options.blur) and _doubtful_roi2(result):
-        again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, first)
-        if not _doubtful_roi2(again):
-            result = again
+    if fallback and fallback != (options.blur_roi2 or options.blur):
+        doubtful, located = _check_lips(result)
+        if doubtful:
+            again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, first)
+            doubtful_again, located_again = _check_lips(again)
+            if not doubtful_again:
+                result, located = again, located_again
+        result = replace(result, located=located)
     if options.roi2_passes:
         passes = tuple(
             _detect_contours(face_grey, regions, replace(options, blur_roi2=b, closing=k), adaptive, first)
@@ -350,15 +358,20 @@ def detect_contours(
 def _doubtful_roi2(result: ContourResult) -> bool:
     """Lips narrower than a mouth, or no nose above the upper lip (the upper lip counted among
     the nose, section 6.2.3), or feature points that fail (points.contour_points)."""
+    return _check_lips(result)[0]
+
+
+def _check_lips(result: ContourResult):
+    """(_doubtful_roi2, the points where they were located and didn't fail, else None)."""
     from .points import contour_points  # points builds on this module
 
     if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:
-        return True
+        return True, None
     try:
         p = contour_points(result)
     except StepError:
-        return True
-    return bool(p["9.15"][1] >= p["8.1"][1])
+        return True, None
+    return bool(p["9.15"][1] >= p["8.1"][1]), p
 
 
 def _detect_contours(

@@ -147,15 +147,22 @@ def contour_points(result: ContourResult) -> FeaturePoints:
 
     Raises StepError (feature detection) naming each component that has no contour.
     """
+    if result.located is not None and not result.passes:
+        return result.located
     if not result.passes:
         return _points(result)
-    first = replace(result, passes=())
-    try:
-        upper = _upper_points(first.components)
-    except StepError:
-        return _points(first)  # ROI1 fails in every pass: raises the first pass's whole error
-    found = []
-    for r in (first, *result.passes):
+    first = replace(result, passes=(), located=None)
+    if result.located is not None:  # located by detect_contours's lip check: ROI1 and this pass's ROI2
+        upper = {pid: np.array(result.located[pid]) for pid in POINT_IDS if pid not in LOWER_POINT_IDS}
+        found = [np.array([result.located[pid] for pid in LOWER_POINT_IDS], dtype=np.float64)]
+        others = result.passes
+    else:
+        try:
+            upper = _upper_points(first.components)
+        except StepError:
+            return _points(first)  # ROI1 fails in every pass: raises the first pass's whole error
+        found, others = [], (first, *result.passes)
+    for r in others:
         try:
             lower = _lower_points(r.components)
         except StepError:
