@@ -74,7 +74,8 @@ class ContourResult:
     edges : {"roi1", "roi2"} Canny + closing images of each ROI (Figures 5.11, 5.12).
     contours : {"roi1", "roi2"} every contour of findContours, (N, 2) int arrays (Figures 5.13, 5.14).
     permitted : {"roi1", "roi2"} the contours Algorithm 3 keeps (Figures 5.15, 5.16).
-    components : {component name: (N, 2) points} clipped to its zone (Figures 5.17, 5.18).
+    components : {component name: (N, 2) points} clipped to its zone (Figures 5.17, 5.18);
+        empty where detect_contours stopped at the wrinkles (components=False).
     wrinkle_contours : {"roi1", "roi2"} contours classified as wrinkles.
     wrinkles : {"roi1": 0/1, "roi2": 0/1} the wrinkle states (Table 5.4).
     regions : the zones used, division lines placed on this face.
@@ -110,7 +111,7 @@ def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tup
         src = sub if sub.size else src
     dx = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3)
     dy = cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
-    mag = (np.abs(dx.astype(np.int32)) + np.abs(dy.astype(np.int32))).ravel()
+    mag = (np.abs(dx) + np.abs(dy)).ravel()  # at most 2 x 1020: int16 holds it
     counts = np.cumsum(np.bincount(mag)[::-1])[::-1]  # counts[t]: pixels of magnitude >= t
     above = np.flatnonzero(counts > options.edge_share * mag.size)
     high = max(float(above[-1]) if len(above) else 0.0, options.min_high)
@@ -143,9 +144,9 @@ def find_contours(edges: np.ndarray, offset_y: int = 0) -> list[np.ndarray]:
     as straight lines (section 6.2.3, the lower lip), which extreme-point searches need. The point
     thresholds of section 5.2.2 then count boundary pixels.
     """
-    found, _ = cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE)
-    shift = np.array([0, offset_y], dtype=np.int32)
-    return [c.reshape(-1, 2).astype(np.int32, copy=False) + shift for c in found]
+    # findContours shifts the points itself (its offset), so each contour is a view, not a copy.
+    found, _ = cv2.findContours(edges, cv2.RETR_LIST, cv2.CHAIN_APPROX_NONE, offset=(0, int(offset_y)))
+    return [c.reshape(-1, 2) for c in found]
 
 
 def permitted_contours(contours: list[np.ndarray], zone: Rect, share: float = PERMITTED_SHARE) -> list[np.ndarray]:
@@ -157,6 +158,15 @@ def permitted_contours(contours: list[np.ndarray], zone: Rect, share: float = PE
     return [c for c in contours if np.count_nonzero(zone.contains(c)) > share * len(c)]
 
 
+def _row_counts(edges: np.ndarray) -> np.ndarray:
+    """The number of edge (non-zero) pixels of each row, as floats. OpenCV's row sums of the
+    0/255 mask: a few times faster than numpy's count_nonzero along an axis (3 calls a pass)."""
+    if edges.size == 0:
+        return np.zeros(edges.shape[0])
+    mask = cv2.compare(edges, 0, cv2.CMP_GT)
+    return cv2.reduce(mask, 1, cv2.REDUCE_SUM, dtype=cv2.CV_32S).ravel() / 255.0
+
+
 def _gap_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float, reach: int = 18) -> float | None:
     """The row between two features: few edges on it, many within `reach` above and below.
 
@@ -164,7 +174,7 @@ def _gap_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float, reac
     fixed half height: a fixed line cuts the eyes of faces whose eyes sit high in the Haar box and
     puts the upper lip among the nose (section 6.2.3). None where no row has edges on both sides.
     """
-    rows = np.count_nonzero(edges[:, int(x0) : int(x1)], axis=1).astype(np.float64)
+    rows = _row_counts(edges[:, int(x0) : int(x1)])
     cum = np.concatenate(([0.0], np.cumsum(rows)))  # cum[a] = rows[:a].sum()
     ys = np.arange(max(int(lo), reach), min(int(hi), len(rows) - reach))
     if len(ys) == 0:
@@ -178,12 +188,12 @@ def _gap_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float, reac
 
 def _densest_edge_row(edges: np.ndarray, x0: float, x1: float, lo: float, hi: float) -> float:
     """The row of most edge pixels (smoothed over 5 rows) between lo and hi: the mouth's lip line."""
-    rows = edges[int(lo) : int(hi), int(x0) : int(x1)].astype(bool).sum(axis=1).astype(np.float64)
+    rows = _row_counts(edges[int(lo) : int(hi), int(x0) : int(x1)])
     smooth = np.convolve(rows, np.ones(5), mode="same")
     return float(int(lo) + int(np.argmax(smooth)))
 
 
-def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions:
+def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS, brow_eye_y: float | None = None) -> Regions:
     """The regions with the brow / eye and nose / mouth lines moved to this face's gaps.
 
     The lines may move within +-8% of the face height of the thesis's half-zone lines
@@ -192,11 +202,14 @@ def adapt_regions(edges_face: np.ndarray, regions: Regions = REGIONS) -> Regions
     feature of ROI2, its lip line the row of most edges; a gap below it (between the lips of an
     open mouth, or the lower lip and the chin) would put the upper lip among the nose, the
     thesis's error on 9.15 (section 6.2.3).
+    brow_eye_y : the brow / eye line where it is known already (a further ROI2 pass keeps the
+        first pass's, _detect_contours): only the nose / mouth line is searched.
     """
     h, w = edges_face.shape
     p1, p2 = regions.permitted["roi1"], regions.permitted["roi2"]
     band = 0.08 * h
-    brow_eye = _gap_row(edges_face, p1.x, p1.x1, regions.brow_eye_y - band, regions.brow_eye_y + band)
+    brow_eye = brow_eye_y if brow_eye_y is not None else _gap_row(
+        edges_face, p1.x, p1.x1, regions.brow_eye_y - band, regions.brow_eye_y + band)
     centre_w = 0.15 * w
     lip_line = _densest_edge_row(
         edges_face, regions.centre_x - MOUTH_HALF_WIDTH * w, regions.centre_x + MOUTH_HALF_WIDTH * w,
@@ -297,13 +310,20 @@ def _components(
     (Figures 5.6, 5.7)."""
     parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
     for roi, (pts, sizes, starts, used) in candidates.items():
-        found = contours[roi]
+        # The used contours' points, each with the index of its contour; a component's pieces are
+        # the runs of its zone's points of one contour, in the contour's order.
+        owner = np.repeat(np.arange(len(sizes)), sizes)
+        is_used = np.zeros(len(sizes), dtype=bool)
+        is_used[used] = True
+        keep = is_used[owner]
+        used_pts, used_owner = pts[keep], owner[keep]
         for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-            inside = regions.components[name].contains(pts)
-            for i in used:
-                piece = found[i][inside[starts[i] : starts[i] + sizes[i]]]
-                if len(piece):
-                    parts[name].append((int(i), piece))
+            sel = np.flatnonzero(regions.components[name].contains(used_pts))
+            if not len(sel):
+                continue
+            who = used_owner[sel]
+            cuts = np.flatnonzero(np.diff(who)) + 1
+            parts[name].extend(zip(who[np.concatenate(([0], cuts))].tolist(), np.split(used_pts[sel], cuts)))
     return {name: _component(name, p, regions) for name, p in parts.items()}
 
 
@@ -324,17 +344,25 @@ def _lip_band_width(mouth: np.ndarray) -> float:
 
 
 def detect_contours(
-    face_grey: np.ndarray, regions: Regions = REGIONS, options: EdgeOptions = EdgeOptions(), adaptive: bool = True
+    face_grey: np.ndarray, regions: Regions = REGIONS, options: EdgeOptions = EdgeOptions(), adaptive: bool = True,
+    components: bool = True,
 ) -> ContourResult:
     """Run section 5.2.2's contour steps on a normalised 270x300 face.
 
     adaptive : place the component division lines at this face's gaps (adapt_regions); False
         keeps the thesis's fixed lines.
+    components : False stops at the wrinkles (Table 5.4), for a backend whose feature points
+        come from elsewhere (the landmark backend): one pass of the edges and contours of each
+        ROI, no components (ContourResult.components is empty), no lip check and no further ROI2
+        passes, which all serve the contour points only. The wrinkle zones are fixed (Figure 5.8),
+        so the wrinkle states are the first pass's of components=True without its fallback.
     Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
     ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's results
     reused: the points are the median of the passes' (points.contour_points).
     """
+    if not components:
+        return _detect_contours(face_grey, regions, options, False, components=False)
     result = _detect_contours(face_grey, regions, options, adaptive)
     first = result
     fallback = options.fallback_blur_roi2
@@ -375,11 +403,13 @@ def _check_lips(result: ContourResult):
 
 
 def _detect_contours(
-    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, first: ContourResult | None = None
+    face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, first: ContourResult | None = None,
+    components: bool = True,
 ) -> ContourResult:
     """One pass of the contour steps. first: an earlier pass whose ROI1 is reused (its edges,
     contours, permitted contours and wrinkles), for a further ROI2 pass of other ROI2 options;
-    ROI1's rules do not depend on ROI2, so that redoing them would give the same."""
+    ROI1's rules do not depend on ROI2, so that redoing them would give the same.
+    components: False stops at the wrinkles (detect_contours)."""
     split = int(round(regions.split_y))
     rois = {"roi1": (face_grey[:split], 0), "roi2": (face_grey[split:], split)}
     edges = {
@@ -392,7 +422,10 @@ def _detect_contours(
         edges = {"roi1": first.edges["roi1"], **edges}
     fixed = regions
     if adaptive:
-        regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions)
+        # A further pass keeps the first pass's brow / eye line: the same ROI1 edges give the same
+        # line, and where a brow was missing the first pass went back to the fixed one (below).
+        regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions,
+                                None if first is None else first.regions.brow_eye_y)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
     candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():
@@ -426,15 +459,16 @@ def _detect_contours(
             is_wrinkle &= height >= NASOLABIAL_MIN_HEIGHT
         wrinkle_contours[roi] = [c for c, w in zip(found, is_wrinkle) if w]
         wrinkles[roi] = int(bool(wrinkle_contours[roi]))
+        if not components:
+            continue
         # Components: permitted contours of over nine points, split point by point at the
         # half-height and centre lines into brows / eyes or nose / mouth (Figures 5.6, 5.7).
         used = np.flatnonzero(is_permitted & ~is_wrinkle & (sizes > COMPONENT_MIN_POINTS))
         candidates[roi] = (pts, sizes, starts, used)
+    if not components:
+        return ContourResult(edges, contours, permitted, {}, wrinkle_contours, wrinkles, regions, {})
     if first is not None:
-        # ROI1's components and brow / eye line are the first pass's: the same edges give the same
-        # line (adapt_regions reads ROI1's rows for it), components and, where a brow is missing,
-        # the same return to the fixed line below. Only ROI2's are built.
-        regions = regions.with_lines(first.regions.brow_eye_y, regions.nose_mouth_y)
+        # ROI1's components are the first pass's, as its brow / eye line (above). Only ROI2's are built.
         built = _components(contours, candidates, regions)
         built.update({name: (first.components[name], first.sources[name]) for name in ROI1_COMPONENTS})
     else:

@@ -398,9 +398,10 @@ class Recognizer:
             face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
             timings["face_acquisition"] += _ms(t)
             t = time.perf_counter()
-            # The contour step runs for both backends: its wrinkle zones give the wrinkle states
-            # (the first pass's; the further ROI2 passes only serve the contour points).
-            contours = detect_contours(face.grey, options=replace(self.edges, roi2_passes=()), adaptive=self.adaptive_lines)
+            # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
+            # Here it stops at them: components, the lip check and the further ROI2 passes only
+            # serve the contour points (~2 ms a face).
+            contours = self._wrinkles(face.grey)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
         t = time.perf_counter()
@@ -429,6 +430,10 @@ class Recognizer:
                 finally:
                     timings["contours"] += _ms(t)
         return face, contours, points, None
+
+    def _wrinkles(self, face_grey: np.ndarray) -> ContourResult:
+        """The landmark backend's contour step: up to the wrinkle states (detect_contours)."""
+        return detect_contours(face_grey, options=self.edges, components=False)
 
     def _aligned(self, img: np.ndarray, face: Face, right_eye: np.ndarray, left_eye: np.ndarray) -> Face | None:
         """The face normalised again with its eyes (input pixels) level, or None if it is level."""
@@ -475,7 +480,10 @@ class Recognizer:
             face = acquire_face(img, self.detector)
         except StepError as exc:
             return {"01_input": img}, exc.with_source(source) if source else exc
-        contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+        if self.points == "landmarks":
+            contours = self._wrinkles(face.grey)
+        else:
+            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
         try:
             points = landmark_points(face.frame, face)[0] if self.points == "landmarks" else contour_points(contours)
         except StepError as exc:

@@ -94,7 +94,7 @@ def step_images(
         img = _bgr(grey)
         for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
             upper = name.endswith("brow") or name == "nose"
-            pts = contours.components[name]
+            pts = contours.components.get(name, ())  # none where the contour step stopped at the wrinkles
             for x, y in pts:
                 img[int(y) - dy, int(x)] = PURPLE if upper else BLUE
         for z in regions.wrinkles[roi]:

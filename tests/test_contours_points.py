@@ -184,3 +184,44 @@ def test_roi2_points_are_the_median_of_the_passes(analysed):
     np.testing.assert_array_equal(points.as_array()[: len(POINT_IDS) - 5], each[0][: len(POINT_IDS) - 5])
     # Without further passes the result is the single pass's.
     assert not detect_contours(acquire_face(read_image(FIXTURES[0])).grey, options=EdgeOptions(roi2_passes=())).passes
+
+
+def test_component_pieces_are_each_used_contours_points_in_the_zone(analysed, monkeypatch):
+    """The pieces a component is built from (found for all points of the ROI at once) are, per
+    used contour, the contour's points inside the component's zone, in the contour's order."""
+    from emrec import contours as module
+
+    face, result, _ = analysed
+    given = {}
+    monkeypatch.setattr(module, "_component", lambda name, parts, regions: given.update({name: parts}))
+    for roi, names in (("roi1", ("right_brow", "left_brow", "right_eye", "left_eye")), ("roi2", ("nose", "mouth"))):
+        found = result.contours[roi]
+        sizes = np.array([len(c) for c in found])
+        starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+        used = np.flatnonzero(sizes > COMPONENT_MIN_POINTS)[::2]  # any subset of the contours
+        module._components({roi: found}, {roi: (np.vstack(found), sizes, starts, used)}, result.regions)
+        for name in names:
+            zone = result.regions.components[name]
+            expected = [(int(i), found[i][zone.contains(found[i])]) for i in used if zone.contains(found[i]).any()]
+            assert [i for i, _ in given[name]] == [i for i, _ in expected], name
+            for (_, piece), (_, want) in zip(given[name], expected):
+                np.testing.assert_array_equal(piece, want)
+    assert any(given[name] for name in given)
+
+
+def test_wrinkles_only_is_the_first_pass_without_the_lip_fallback(analysed):
+    """components=False (the landmark backend's contour step) stops at the wrinkles: the same
+    edges, contours and wrinkle states as the first pass without the lip fallback, no components
+    and no further passes."""
+    from emrec.contours import EdgeOptions
+
+    face, _, _ = analysed
+    only = detect_contours(face.grey, components=False)
+    full = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0, roi2_passes=()), adaptive=False)
+    assert only.wrinkles == full.wrinkles
+    assert only.components == {} and only.passes == () and only.located is None
+    for roi in ("roi1", "roi2"):
+        np.testing.assert_array_equal(only.edges[roi], full.edges[roi])
+        assert len(only.contours[roi]) == len(full.contours[roi])
+        assert len(only.wrinkle_contours[roi]) == len(full.wrinkle_contours[roi])
+    assert only.regions == REGIONS  # fixed lines: nothing is split into components

@@ -72,6 +72,18 @@ def test_step_images_of_the_detailed_view(recognizer):
     assert r.steps["08_feature_points"].shape[:2] == (300, 270)
 
 
+def test_landmark_backend_runs_the_contour_step_to_the_wrinkles_only(recognizer):
+    """Its points are dlib's: of the contour step it needs the wrinkle states alone."""
+    from emrec.contours import detect_contours
+
+    assert recognizer.points == "landmarks"
+    a = recognizer.analyse(sample_image_path())
+    assert a.contours.components == {} and a.contours.passes == ()
+    assert a.contours.wrinkles == detect_contours(a.face.grey, components=False).wrinkles
+    assert [v[-1] for v in (a.parameters.values["distances"]["roi1"], a.parameters.values["distances"]["roi2"])] == [
+        a.contours.wrinkles["roi1"], a.contours.wrinkles["roi2"]]
+
+
 def test_untrained_recognizer_says_so():
     with pytest.raises(ModelError, match="train"):
         Recognizer(model=None).recognize(sample_image_path())
