@@ -87,7 +87,8 @@ def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = 
     parts = [np.vstack([_BLOCK_VECTORS[b](f) for f in faces]) for b in blocks]
     X, yy = np.hstack(parts), np.asarray(y)
     scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
-    svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000)
+    # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.
+    svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000, random_state=0)
     svm.fit(scaler.transform(X), yy)
     how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")
     return TrainedSVM(Pipeline([("scale", scaler), ("svm", svm)]), SINGLE_C, 0.0, how, None)

@@ -284,16 +284,17 @@ class Recognizer:
         unknown = set(trained.get("single_features") or ()) - set(emotion_stages.SINGLE_BLOCKS)
         if unknown:
             raise ModelError(f"the model's single-phase stage reads features this emrec doesn't make: {', '.join(sorted(unknown))}")
-        self._training_single = False
         self.detector = detector
         self.edges = edges
         self.adaptive_lines = adaptive_lines
 
     # --- feature extraction (sections 5.2.1, 5.2.2) ---------------------------------------------
 
-    def analyse(self, image: ImageInput) -> Analysis:
+    def analyse(self, image: ImageInput, *, canonical: bool | None = None) -> Analysis:
         """Run the pipeline up to the parameters, on the closest face (Algorithm 2).
 
+        canonical : make the canonical face of the single-phase stage (Parameters.canonical);
+            None: where the model has that stage, or there is no model yet.
         Raises StepError naming the step (and file).
         """
         source = a_source(image)
@@ -303,7 +304,7 @@ class Recognizer:
             img, source = load(image)
             timings["read"] = _ms(t)
             face, contours, points, landmarks, detection = self._locate_or_search(img, timings)
-            parameters = self._parameters(face, points, contours, landmarks, timings)
+            parameters = self._parameters(face, points, contours, landmarks, timings, canonical)
             log.debug("%s: face %s (%d found), wrinkles ROI1 %d, ROI2 %d", source or "image", face.box.to_list(),
                       len(detection.faces), contours.wrinkles["roi1"], contours.wrinkles["roi2"])
         except StepError as exc:
@@ -326,14 +327,16 @@ class Recognizer:
         return Analysis(first.image, face, contours, points, parameters, timings, detection, landmarks)
 
     def _parameters(self, face: Face, points: FeaturePoints, contours: ContourResult, landmarks: np.ndarray | None,
-                    timings: dict) -> Parameters:
+                    timings: dict, canonical: bool | None = None) -> Parameters:
         """The parameters of Table 5.2 / equation 5.2, with the canonical face of the single-phase
         stage: warped from the raw grey input, where the anchors are measured (no second
-        resampling of the 270x300 face). Not made for a model without that stage (its ~1.3 ms
-        would be lost), unless a training that wants it runs (or there is no model yet)."""
+        resampling of the 270x300 face). canonical None: made unless the model lacks that stage
+        (its ~1.3 ms would be lost); a training that wants it asks for it (train)."""
         t = time.perf_counter()
         parameters = extract_parameters(points, contours.wrinkles)
-        if self._training_single or self.model is None or "single" in self.model.svms:
+        if canonical is None:
+            canonical = self.model is None or "single" in self.model.svms
+        if canonical:
             canonical = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
             parameters = replace(parameters, canonical=canonical)
         timings["parameters"] = _ms(t)
@@ -490,8 +493,8 @@ class Recognizer:
             return step_images(img, face, contours, None), exc.with_source(source) if source else exc
         return step_images(img, face, contours, points), None
 
-    def parameters(self, image: ImageInput) -> Parameters:
-        return self.analyse(image).parameters
+    def parameters(self, image: ImageInput, *, canonical: bool | None = None) -> Parameters:
+        return self.analyse(image, canonical=canonical).parameters
 
     # --- classification (section 5.2.3) ---------------------------------------------------------
 
@@ -642,13 +645,15 @@ class Recognizer:
     # --- training and evaluation (section 6.2.1) ------------------------------------------------
 
     def extract_all(
-        self, samples: Iterable[Sample], progress: Callable[[Iterable], Iterable] | None = None
+        self, samples: Iterable[Sample], progress: Callable[[Iterable], Iterable] | None = None, *,
+        canonical: bool | None = None,
     ) -> Iterator[tuple[Sample, Parameters | StepError]]:
-        """Parameters of each sample, or the StepError that stopped it (never raised)."""
+        """Parameters of each sample, or the StepError that stopped it (never raised).
+        canonical : as analyse's."""
         items = list(samples)
         for sample in progress(items) if progress else items:
             try:
-                yield sample, self.parameters(sample.path)
+                yield sample, self.parameters(sample.path, canonical=canonical)
             except StepError as exc:
                 log.info("%s", exc)
                 yield sample, exc
@@ -701,11 +706,8 @@ class Recognizer:
         rows: list[tuple[Sample, Parameters]] = []
         failures = []
         todo = [s for s in samples if not features or s.path not in features]
-        self._training_single = "single" in stages_wanted
-        try:
-            extracted = dict(self.extract_all(todo, progress))
-        finally:
-            self._training_single = False
+        # The canonical face where the single stage is trained, whatever the current model has.
+        extracted = dict(self.extract_all(todo, progress, canonical="single" in stages_wanted))
         for s in samples:
             p = features[s.path] if features and s.path in features else extracted[s]
             if isinstance(p, StepError):

@@ -151,6 +151,10 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     faces = [rec.parameters(s.path).canonical for s in train.samples[::4]]
     before = emotion_stages.train_single(faces, np.array([s.emotion for s in train.samples[::4]]),
                                          blocks=emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
+    again = emotion_stages.train_single(faces, np.array([s.emotion for s in train.samples[::4]]),
+                                        blocks=emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
+    # Reproducible: liblinear's sample order is seeded.
+    np.testing.assert_array_equal(before.svc.named_steps["svm"].coef_, again.svc.named_steps["svm"].coef_)
     metadata = {k: v for k, v in trained.model.metadata.items() if k != "single_features"}
     old_path = EmrecModel(dict(trained.model.svms, single=before), metadata).save(tmp_path / "old.json")
     old = Recognizer(old_path).recognize(FIXTURES / "london_002_happy.jpg")
@@ -276,6 +280,7 @@ def test_a_thesis_only_model_skips_the_canonical_face_and_can_be_retrained_with_
     rec.train(small, fixed_parameters=True, stages=())
     thesis_only = Recognizer(rec.model.save(tmp_path / "thesis.json"))
     assert thesis_only.parameters(FIXTURES / "london_001_neutral.jpg").canonical is None  # not needed: not made
+    assert thesis_only.parameters(FIXTURES / "london_001_neutral.jpg", canonical=True).canonical is not None
     assert set(thesis_only.recognize(FIXTURES / "london_001_neutral.jpg").emotions) == {"distances", "angles"}
     # The same recognizer trains the single-phase stage: its extraction makes the canonical face then.
     thesis_only.train(small, fixed_parameters=True, stages=("single",), emotion_stage="single")
