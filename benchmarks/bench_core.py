@@ -7,8 +7,7 @@ person-independent) on ../shared/datasets/taiwanese, over --seeds random splits;
 by angles, with the ROI1 / ROI2 AU accuracy and the majority-class baseline.
 Speed: one thread, median per stage over --repeats runs on a 1024x681 image (RaFD's size) made
 from a Face Research Lab London image, for both feature-point backends, against the contour
-pipeline with the thesis's face
-detection (OpenCV's default detectMultiScale on the full image) as the baseline of the same run. The thesis: 62.09%, 0.56 s per image.
+pipeline with the thesis's face detection (OpenCV's default detectMultiScale on the full image) as the baseline of the same run. The thesis: 62.09%, 0.56 s per image.
 """
 
 from __future__ import annotations
@@ -49,10 +48,22 @@ def rafd_sized_image(folder: Path) -> Path:
     return path
 
 
-def time_stages(rec: Recognizer, path: Path, repeats: int) -> dict[str, float]:
-    rec.recognize(path)  # warm-up: cascade load, first allocations
-    runs = [rec.recognize(path).timings_ms for _ in range(repeats)]
-    return {k: statistics.median(r[k] for r in runs) for k in runs[0]}
+def time_stages(recognizers: dict[str, Recognizer], path: Path, repeats: int) -> dict[str, dict[str, float]]:
+    """Median ms per stage of each recognizer, and the quartiles of its total ("total_p25",
+    "total_p75"). The recognizers take turns, one image each, so that a change of the machine's
+    speed during the run (it is shared) falls on all of them alike and their ratios hold."""
+    for rec in recognizers.values():
+        rec.recognize(path)  # warm-up: cascade load, first allocations
+    runs: dict[str, list[dict[str, float]]] = {name: [] for name in recognizers}
+    for _ in range(repeats):
+        for name, rec in recognizers.items():
+            runs[name].append(rec.recognize(path).timings_ms)
+    out = {}
+    for name, rs in runs.items():
+        out[name] = {k: statistics.median(r[k] for r in rs) for k in rs[0]}
+        q = statistics.quantiles([r["total"] for r in rs], n=4)
+        out[name].update(total_p25=q[0], total_p75=q[2])
+    return out
 
 
 def accuracy(seeds: int, points: str = "contour", align: bool = False) -> dict | None:
@@ -103,17 +114,18 @@ def main() -> int:
     print("\n== speed: one thread, 1024x681 image, median of", args.repeats, "runs (ms) ==")
     with tempfile.TemporaryDirectory() as tmp:
         img = rafd_sized_image(Path(tmp))
-        runs = {
-            "contour": time_stages(Recognizer(points="contour"), img, args.repeats),
-            "landmarks": time_stages(Recognizer(points="landmarks"), img, args.repeats),
-            "contour, thesis detection": time_stages(Recognizer(points="contour", detector=DetectorOptions.thesis()), img, args.repeats),
-        }
+        runs = time_stages({
+            "contour": Recognizer(points="contour"),
+            "landmarks": Recognizer(points="landmarks"),
+            "contour, thesis detection": Recognizer(points="contour", detector=DetectorOptions.thesis()),
+        }, img, args.repeats)
     print(f"{'stage':20s}" + "".join(f"{k:>27s}" for k in runs))
     for stage in runs["contour"]:
         print(f"{stage:20s}" + "".join(f"{r.get(stage, 0.0):27.2f}" for r in runs.values()))
     base = runs["contour, thesis detection"]["total"]
     for k in ("contour", "landmarks"):
-        print(f"{k}: {runs[k]['total']:.1f} ms per image (target <= 20 ms); the thesis's detectMultiScale arguments "
+        print(f"{k}: {runs[k]['total']:.1f} ms per image (quartiles {runs[k]['total_p25']:.1f}-{runs[k]['total_p75']:.1f}; "
+              f"target <= 20 ms); the thesis's detectMultiScale arguments "
               f"{base:.1f} ms (ratio {base / runs[k]['total']:.2f}x); the thesis's 560 ms (ratio {560 / runs[k]['total']:.1f}x)")
     out["speed_ms"] = runs
 

@@ -439,7 +439,7 @@ def _detect_contours(
             continue
         # Every zone test is done once on all points of the ROI, then counted per contour
         # (the same tests as Algorithm 3 per contour, a few times faster).
-        pts = np.vstack(found)
+        pts = np.concatenate(found)
         sizes = np.array([len(c) for c in found])
         starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
         def share_in(mask: np.ndarray) -> np.ndarray:

@@ -100,9 +100,9 @@ class SerialRecognizer(Recognizer):
         super().__init__(model)
         self._pipeline_lock = lock
 
-    def analyse(self, image: ImageInput):
+    def analyse(self, image: ImageInput, **kwargs):
         with self._pipeline_lock:
-            return super().analyse(image)
+            return super().analyse(image, **kwargs)
 
     def step_images(self, image: ImageInput):
         with self._pipeline_lock:
