@@ -7,7 +7,9 @@ person-independent) on ../shared/datasets/taiwanese, over --seeds random splits;
 by angles, with the ROI1 / ROI2 AU accuracy and the majority-class baseline.
 Speed: one thread, median per stage over --repeats runs on a 1024x681 image (RaFD's size) made
 from a Face Research Lab London image, for both feature-point backends, against the contour
-pipeline with the thesis's face detection (OpenCV's default detectMultiScale on the full image) as the baseline of the same run. The thesis: 62.09%, 0.56 s per image.
+pipeline with the thesis's face detection (OpenCV's default detectMultiScale on the full image)
+as the baseline of the same run; the three take turns image by image. The thesis: 62.09%, 0.56 s
+per image.
 """
 
 from __future__ import annotations

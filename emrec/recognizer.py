@@ -337,8 +337,8 @@ class Recognizer:
         if canonical is None:
             canonical = self.model is None or "single" in self.model.svms
         if canonical:
-            canonical = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
-            parameters = replace(parameters, canonical=canonical)
+            made = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
+            parameters = replace(parameters, canonical=made)
         timings["parameters"] = _ms(t)
         return parameters
 
@@ -403,7 +403,7 @@ class Recognizer:
             t = time.perf_counter()
             # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
             # Here it stops at them: components, the lip check and the further ROI2 passes only
-            # serve the contour points (~2 ms a face).
+            # serve the contour points (~1.5 ms a face).
             contours = self._wrinkles(face.grey)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
