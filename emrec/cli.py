@@ -62,9 +62,9 @@ def cmd_recognize(args) -> int:
             print(result.to_json())
         elif args.all_faces:
             for i, face in enumerate(result.faces):
-                print(f"{path} face {i} {face.face['box']}: {_face_line(face)}")
+                print(f"{path} face {i} {face.face['box']}: {_face_line(face, result.emotion_stage)}")
         else:
-            print(f"{path}: {_face_line(result)} {result.timings_ms['total']:.1f} ms")
+            print(f"{path}: {_face_line(result, result.emotion_stage)} {result.timings_ms['total']:.1f} ms")
             d = result.au_codes["distances"]
             log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
             log.info("  face %s of %d found; wrinkles %s", result.face["box"], result.faces_found, result.wrinkles)
@@ -72,12 +72,19 @@ def cmd_recognize(args) -> int:
     return 1 if failed == len(images) else 0
 
 
-def _face_line(face) -> str:
-    """'happy (angles: happy) AU codes ROI1 ... ROI2 ...' of a Result or FaceResult, or its error."""
+def _face_line(face, stage: str = "thesis") -> str:
+    """'happy (angles: happy) AU codes ROI1 ... ROI2 ...' of a Result or FaceResult, or its error.
+
+    The AU codes are the thesis's ROI SVMs' (by distances, then by angles). Where the published
+    emotion is another stage's (stage), the line says so and gives the emotion the thesis's SVMs
+    read from those AU codes, so that an answer and AU codes that disagree are not taken for one
+    reading ('happy (single stage; thesis: angry, angles: happy) AU codes ...').
+    """
     if getattr(face, "error", None):
         return f"error: {face.error['step']} failed: {face.error['reason']}"
     d, a = face.au_codes["distances"], face.au_codes["angles"]
-    return (f"{face.emotion} (angles: {face.emotion_by_angles}) "
+    which = "" if stage == "thesis" else f"{stage} stage; thesis: {face.emotions['distances']}, "
+    return (f"{face.emotion} ({which}angles: {face.emotion_by_angles}) "
             f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']})")
 
 

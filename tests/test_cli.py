@@ -58,9 +58,15 @@ def test_recognize_without_images_uses_the_shipped_sample():
     assert len(lines) == 1, proc.stdout
     sample = str(sample_image_path())
     assert lines[0].startswith(f"{sample}: ")
-    m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", lines[0])
+    # The shipped model publishes the single-phase stage's emotion; the AU codes are the thesis's
+    # SVMs', whose emotions the line names beside it.
+    m = re.match(rf"{re.escape(sample)}: (\w+) \(single stage; thesis: (\w+), angles: (\w+)\) "
+                 rf"AU codes ROI1 \d+ ROI2 \d+ .* ms$", lines[0])
     assert m, lines[0]
-    assert m.group(1) in EMOTIONS and m.group(2) in EMOTIONS
+    assert all(g in EMOTIONS for g in m.groups())
+    thesis = run("recognize", "--stage", "thesis")
+    m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", thesis.stdout.strip())
+    assert m and all(g in EMOTIONS for g in m.groups()), thesis.stdout
 
 
 def test_recognize_console_script_is_installed():
@@ -101,14 +107,15 @@ def test_recognize_several_faces_line_json_and_all_faces(two_faces_image):
     assert len(lib.faces) == 2
     line = run("recognize", two_faces)
     assert line.returncode == 0, line.stderr
-    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(angles: {lib.emotion_by_angles}\) .* ms\n",
-                        line.stdout), line.stdout
+    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(single stage; thesis: {lib.emotions['distances']}, "
+                        rf"angles: {lib.emotion_by_angles}\) .* ms\n", line.stdout), line.stdout
     every = run("recognize", "--all-faces", two_faces)
     assert every.returncode == 0, every.stderr
     lines = every.stdout.splitlines()
     assert len(lines) == 2, every.stdout
     for i, (text, face) in enumerate(zip(lines, lib.faces)):
-        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (angles: {face.emotion_by_angles}) AU codes")
+        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (single stage; "
+                               f"thesis: {face.emotions['distances']}, angles: {face.emotion_by_angles}) AU codes")
     proc = run("recognize", "--json", two_faces)
     r = json.loads(proc.stdout)
     assert r["emotion"] == lib.emotion and r["faces_found"] == 2
