@@ -330,6 +330,9 @@ def test_worker_answers_a_path_like_the_thesis(recognizer):
     assert msg["au_codes"] == expected.au_codes and msg["scores"] == json.loads(json.dumps(expected.scores))
     assert set(msg["points"]) == set(expected.points) and msg["header"] is None and msg["input"] == "path"
     assert msg["timings_ms"]["total"] > 0 and msg["timings_ms"]["queued"] >= 0
+    # The annotated image's label names the published stage (the shipped model's: single).
+    assert common.emotion_label(msg) == f"{expected.emotion} (single stage)"
+    assert common.emotion_label({**msg, "emotion_stage": "thesis"}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
 
 
 def test_worker_recognises_an_image_message_with_its_header(recognizer):

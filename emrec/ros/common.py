@@ -327,6 +327,15 @@ def to_json(message: dict) -> str:
 
 # --- the annotated image of emrec/image ------------------------------------------------------------
 
+def emotion_label(message: dict) -> str:
+    """The closest face's label on the annotated image: the published emotion and, for the
+    thesis's stage, its answer by angles beside it (as the thesis shows both); for another stage,
+    that stage's name, so that the thesis's answer by angles is not read as that stage's."""
+    stage = message.get("emotion_stage", "thesis")
+    detail = f"angles: {message['emotion_by_angles']}" if stage == "thesis" else f"{stage} stage"
+    return f"{message['emotion']} ({detail})"
+
+
 def annotate(image: np.ndarray, message: dict) -> np.ndarray:
     """The input with the face box, the feature points and the emotion (or the error) drawn on it;
     the other faces found as blue boxes with their emotion (or the step that failed)."""
@@ -344,7 +353,7 @@ def annotate(image: np.ndarray, message: dict) -> np.ndarray:
         cv2.rectangle(out, (x, y), (x + w, y + h), (0, 200, 0), 2 * t)
         for px, py in message["points"].values():
             cv2.circle(out, (int(round(px)), int(round(py))), 2 * t + 1, (0, 0, 255), -1)
-        text, where = f"{message['emotion']} (angles: {message['emotion_by_angles']})", (x, max(y - 8 * t, 20 * t))
+        text, where = emotion_label(message), (x, max(y - 8 * t, 20 * t))
         colour = (0, 200, 0)
     else:
         err = message["error"]
