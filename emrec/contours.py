@@ -467,12 +467,11 @@ def _detect_contours(
         candidates[roi] = (pts, sizes, starts, used)
     if not components:
         return ContourResult(edges, contours, permitted, {}, wrinkle_contours, wrinkles, regions, {})
+    built = _components(contours, candidates, regions)
     if first is not None:
-        # ROI1's components are the first pass's, as its brow / eye line (above). Only ROI2's are built.
-        built = _components(contours, candidates, regions)
+        # ROI1's components are the first pass's, as its brow / eye line (above): there are no
+        # ROI1 candidates in this pass, only ROI2's are built.
         built.update({name: (first.components[name], first.sources[name]) for name in ROI1_COMPONENTS})
-    else:
-        built = _components(contours, candidates, regions)
     if first is None and adaptive and regions.brow_eye_y != fixed.brow_eye_y and any(
         len(built[b][0]) == 0 or np.ptp(built[b][0][:, 0]) < COMPONENT_MIN_WIDTH * FACE_WIDTH for b in ("right_brow", "left_brow")
     ):

@@ -170,8 +170,7 @@ def contour_points(result: ContourResult) -> FeaturePoints:
         found.append(np.array([lower[pid] for pid in LOWER_POINT_IDS], dtype=np.float64))
     if not found:
         return _points(first)  # raises the first pass's error
-    p = {**upper, **dict(zip(LOWER_POINT_IDS, np.median(np.stack(found), axis=0)))}
-    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+    return _feature_points({**upper, **dict(zip(LOWER_POINT_IDS, np.median(np.stack(found), axis=0)))})
 
 
 #: The points of ROI2 (nose and mouth), the ones the further ROI2 passes vary.
@@ -183,6 +182,11 @@ def _points(result: ContourResult) -> FeaturePoints:
     p = _checked(result.components, tuple(result.components),
                  lambda c: {**_locate_upper(c), **_locate_lower(c)},
                  lambda c, p: _upper_problems(c, p) + _lower_problems(p))
+    return _feature_points(p)
+
+
+def _feature_points(p: dict[str, np.ndarray]) -> FeaturePoints:
+    """FeaturePoints of located {point id: (x, y) array}, in POINT_IDS order."""
     return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
 
 

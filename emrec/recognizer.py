@@ -402,16 +402,14 @@ class Recognizer:
             timings["face_acquisition"] += _ms(t)
             t = time.perf_counter()
             # The contour step runs for both backends: its wrinkle zones give the wrinkle states.
-            # Here it stops at them: components, the lip check and the further ROI2 passes only
-            # serve the contour points (~1.5 ms a face).
-            contours = self._wrinkles(face.grey)
+            contours = self._contour_step(face.grey)
             timings["contours"] = _ms(t)
             return face, contours, points, marks
         t = time.perf_counter()
         face.grey  # noqa: B018  the 270x300 face, made on first use (acquire_face): timed as the acquisition's
         timings["face_acquisition"] += _ms(t)
         t = time.perf_counter()
-        contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+        contours = self._contour_step(face.grey)
         timings["contours"] = _ms(t)
         t = time.perf_counter()
         points = contour_points(contours)
@@ -425,7 +423,7 @@ class Recognizer:
                 timings["face_acquisition"] += _ms(t)
                 try:
                     t = time.perf_counter()
-                    aligned_contours = detect_contours(aligned.grey, options=self.edges, adaptive=self.adaptive_lines)
+                    aligned_contours = self._contour_step(aligned.grey)
                     aligned_points = contour_points(aligned_contours)
                     face, contours, points = aligned, aligned_contours, aligned_points
                 except StepError as exc:
@@ -434,9 +432,12 @@ class Recognizer:
                     timings["contours"] += _ms(t)
         return face, contours, points, None
 
-    def _wrinkles(self, face_grey: np.ndarray) -> ContourResult:
-        """The landmark backend's contour step: up to the wrinkle states (detect_contours)."""
-        return detect_contours(face_grey, options=self.edges, components=False)
+    def _contour_step(self, face_grey: np.ndarray) -> ContourResult:
+        """Section 5.2.2's contour step on a 270x300 face. The landmark backend's stops at the
+        wrinkle states: its components, lip check and further ROI2 passes would only serve contour
+        points, which it doesn't use (~1.5 ms a face; detect_contours)."""
+        return detect_contours(face_grey, options=self.edges, adaptive=self.adaptive_lines,
+                               components=self.points != "landmarks")
 
     def _aligned(self, img: np.ndarray, face: Face, right_eye: np.ndarray, left_eye: np.ndarray) -> Face | None:
         """The face normalised again with its eyes (input pixels) level, or None if it is level."""
@@ -483,10 +484,7 @@ class Recognizer:
             face = acquire_face(img, self.detector)
         except StepError as exc:
             return {"01_input": img}, exc.with_source(source) if source else exc
-        if self.points == "landmarks":
-            contours = self._wrinkles(face.grey)
-        else:
-            contours = detect_contours(face.grey, options=self.edges, adaptive=self.adaptive_lines)
+        contours = self._contour_step(face.grey)
         try:
             points = landmark_points(face.frame, face)[0] if self.points == "landmarks" else contour_points(contours)
         except StepError as exc:
