@@ -8,7 +8,8 @@ reads every London face as surprised. Three anchors (both eye centres and the no
 parts that expressions hardly move) fix an affine map that undoes roll, scale and such a squeeze,
 so that what is left in the points and the texture is the expression.
 
-Works with the 19 MPEG-4 points of either backend; the landmark backend adds its 68 points.
+Works with the 19 MPEG-4 points of either backend; the landmark backend adds its 68 points, which
+also place the wrinkle zones' jets and the shape-free face (the end of this module).
 """
 
 from __future__ import annotations
@@ -176,3 +177,94 @@ def gabor_vector(face: CanonicalFace) -> np.ndarray:
     xy = np.clip(np.rint(face.points).astype(int), 0, CANONICAL_SIZE - 1)
     responses = windows[xy[:, 1], xy[:, 0]].reshape(len(xy), -1) @ kernels.T
     return np.hypot(responses[:, 0::2], responses[:, 1::2]).ravel().astype(np.float64)
+
+
+# --- The wrinkle zones' Gabor jets (68-point faces) -------------------------------------------
+
+#: Where the wrinkles and bulges of the AUs show, placed from the 68 landmarks, in eye distances
+#: (the rules of the thesis's wrinkle zones, Figure 5.9, read on the canonical face): per side, the
+#: forehead above the brow's middle and above its inner end (AU1/2), the crow's feet beside the
+#: outer eye corner and the cheek below the lower lid (AU6), the nasolabial fold between nostril and
+#: lip corner (AU9/10/12), beside the lip corner (AU14) and the side of the nose (AU9); in the
+#: middle, the root of the nose between the brows (AU4), the forehead above it and the chin (AU17).
+#: Each side's entries: (iBUG points averaged, outward shift, downward shift).
+_WRINKLE_ZONES_RIGHT = (((19,), 0.0, -0.30), ((21,), 0.0, -0.25), ((36,), 0.15, 0.0), ((41, 40), 0.0, 0.30),
+                        ((31, 48), 0.0, 0.0), ((48,), 0.12, 0.0), ((39, 28), 0.0, 0.0))
+_WRINKLE_ZONES_MIDDLE = (((21, 22), 0.0, 0.0), ((21, 22), 0.0, -0.25), ((57, 8), 0.0, 0.0))
+
+
+def wrinkle_zone_points(points: np.ndarray) -> np.ndarray:
+    """(17, 2): the wrinkle zones' points (see _WRINKLE_ZONES_RIGHT) of a face's 68 canonical points,
+    the right side's, the left side's (their mirror images: the same rules on the mirrored points)
+    and the middle's, so that a mirrored face's zones are the mirror images of the face's."""
+    out = []
+    for side, outward in ((0, -1.0), (1, 1.0)):
+        for ids, across, down in _WRINKLE_ZONES_RIGHT:
+            ids = ids if side == 0 else tuple(int(IBUG_MIRROR[i]) for i in ids)
+            out.append(points[list(ids)].mean(axis=0) + CANONICAL_IOD * np.array([outward * across, down]))
+    for ids, across, down in _WRINKLE_ZONES_MIDDLE:
+        out.append(points[list(ids)].mean(axis=0) + CANONICAL_IOD * np.array([across, down]))
+    return np.array(out)
+
+
+def wrinkle_jets_vector(face: CanonicalFace) -> np.ndarray:
+    """Gabor jets (as gabor_vector) at the wrinkle zones' points (17 x 40 values): the jets at the 68
+    points sit on the features' edges, where the furrows between them don't show."""
+    return gabor_vector(CanonicalFace(face.image, wrinkle_zone_points(face.points), face.transform))
+
+
+# --- The shape-free face (68-point faces) -----------------------------------------------------
+
+#: The canonical square's border points, which the shape-free warp keeps in place.
+_BORDER = np.array([[0, 0], [0.5, 0], [1, 0], [0, 0.5], [1, 0.5], [0, 1], [0.5, 1], [1, 1]]) * (CANONICAL_SIZE - 1)
+_warps: dict = {}
+
+
+def shape_template(faces: list[CanonicalFace]) -> np.ndarray:
+    """(N, 2): the median of the faces' canonical points and of their mirror images', the shape the
+    shape-free face is warped onto (symmetric, so that a mirrored face's shape-free face is the
+    mirror image of the face's)."""
+    return np.median(np.stack([f.points for f in faces] + [f.mirrored().points for f in faces]), axis=0)
+
+
+def _template_warp(template: np.ndarray):
+    """The shape-free warp of a template as a sparse (pixels, points + border) matrix W: pixel p of
+    the shape-free face comes from W[p] @ (the face's points and the border), the barycentric
+    coordinates of p in its Delaunay triangle of the template. Computed once per template; a
+    sparse product costs ~0.05 ms where gathering each pixel's triangle costs ~0.8 ms."""
+    key = np.asarray(template, np.float64).tobytes()
+    if key not in _warps:
+        from scipy.sparse import csr_matrix
+        from scipy.spatial import Delaunay
+
+        nodes = np.vstack([template, _BORDER])
+        tri = Delaunay(nodes)
+        grid = np.stack(np.meshgrid(np.arange(CANONICAL_SIZE), np.arange(CANONICAL_SIZE)), -1).reshape(-1, 2).astype(np.float64)
+        simplex = tri.find_simplex(grid)
+        # A template point outside the square would leave pixels in no triangle: they take the
+        # nearest triangle's (extrapolated) coordinates, still a continuous map.
+        if (simplex < 0).any():
+            simplex[simplex < 0] = tri.find_simplex(np.clip(grid[simplex < 0], 0.5, CANONICAL_SIZE - 1.5))
+        affine = tri.transform[simplex]
+        b = np.einsum("nij,nj->ni", affine[:, :2], grid - affine[:, 2])
+        weights = np.c_[b, 1.0 - b.sum(axis=1)]
+        rows = np.repeat(np.arange(len(grid)), 3)
+        _warps[key] = csr_matrix((weights.ravel(), (rows, tri.simplices[simplex].ravel())), shape=(len(grid), len(nodes)))
+        if len(_warps) > 4:
+            _warps.pop(next(iter(_warps)))
+    return _warps[key]
+
+
+def shape_free_face(face: CanonicalFace, template: np.ndarray) -> CanonicalFace:
+    """The face warped piecewise-affinely so that its points sit on the template's: the texture
+    with the expression's shape taken out (the "canonical appearance" of Lucey et al. 2010), so
+    that what HOG reads in it is what the shape doesn't tell (teeth, furrows, bulges)."""
+    xy = _template_warp(template) @ np.vstack([face.points, _BORDER])
+    xy = xy.reshape(CANONICAL_SIZE, CANONICAL_SIZE, 2).astype(np.float32)
+    image = cv2.remap(face.image, xy[..., 0], xy[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return CanonicalFace(image, np.array(template, np.float64), face.transform)
+
+
+def shape_free_texture_vector(face: CanonicalFace, template: np.ndarray) -> np.ndarray:
+    """HOG (as texture_vector) of the shape-free face."""
+    return texture_vector(shape_free_face(face, template))

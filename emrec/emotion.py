@@ -7,7 +7,8 @@
   types) and the two wrinkle states, trained on scores the ROI SVMs gave to faces they were not
   trained on (held-out folds), so that it learns how far each SVM can be trusted on strangers.
 - "single": one classifier on the face directly (the single-phase systems of section 3.4): the
-  canonical face's points, its HOG and Gabor jets at its points (emrec.canonical), trained on the
+  canonical face's points, its HOG and Gabor jets at its points, and with the 68 landmarks the HOG
+  of its shape-free face and Gabor jets at the wrinkle zones (emrec.canonical), trained on the
   faces and their mirror images.
 """
 
@@ -21,7 +22,15 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
-from .canonical import CanonicalFace, gabor_vector, shape_vector, texture_vector
+from .canonical import (
+    CanonicalFace,
+    gabor_vector,
+    shape_free_texture_vector,
+    shape_template,
+    shape_vector,
+    texture_vector,
+    wrinkle_jets_vector,
+)
 from .classifier import TrainedSVM
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
@@ -37,10 +46,16 @@ SINGLE_C = 0.1
 #: (10 person-independent splits) but cost 12 points of 7-class accuracy on frl_london, people of
 #: another population; at half weight they gain 1.9 points there and cost London 4 (neutral vs
 #: happy unchanged).
-SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5}
+#: The shape-free face's HOG and the wrinkle zones' jets (fifth session, docs/accuracy.md): at these
+#: weights taiwanese 67.15% -> 67.80% on the 10 person-independent splits, leave-one-person-out
+#: 68.51% -> 68.91%, frl_london unchanged (7-class 53.4%, neutral vs happy 88.2%).
+SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25}
+#: The blocks that need the 68 landmarks: the contour backend's 19 points place no wrinkle zones,
+#: and too few triangles for a shape-free face.
+LANDMARK_BLOCKS = ("shape_free_hog", "wrinkle_jets")
 #: The blocks of models trained before the Gabor jets (their metadata names no blocks).
 SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
-_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector, "gabor": gabor_vector}
+_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector, "gabor": gabor_vector, "wrinkle_jets": wrinkle_jets_vector}
 #: The fusion classifier's C (multinomial logistic regression on 30 inputs; not sensitive).
 FUSION_C = 1.0
 #: Folds of the held-out ROI scores the fusion stage trains on.
@@ -63,9 +78,23 @@ def wrinkle_states(parameters: Parameters) -> np.ndarray:
     return np.array([parameters.values["distances"][roi][-1] for roi in ROIS], dtype=np.float64)
 
 
-def single_vector(face: CanonicalFace, blocks: tuple[str, ...] = tuple(SINGLE_BLOCKS)) -> np.ndarray:
-    """The single-phase classifier's input: the named blocks in order (see canonical.py)."""
-    return np.concatenate([_BLOCK_VECTORS[b](face) for b in blocks])
+def single_blocks(n_points: int) -> tuple[str, ...]:
+    """The single-phase blocks a face of n_points canonical points has (68: all of SINGLE_BLOCKS)."""
+    return tuple(b for b in SINGLE_BLOCKS if n_points == 68 or b not in LANDMARK_BLOCKS)
+
+
+def _block_vector(block: str, face: CanonicalFace, template: np.ndarray | None) -> np.ndarray:
+    if block == "shape_free_hog":
+        if template is None:
+            raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
+        return shape_free_texture_vector(face, template)
+    return _BLOCK_VECTORS[block](face)
+
+
+def single_vector(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None = None) -> np.ndarray:
+    """The single-phase classifier's input: the named blocks in order (see canonical.py); template:
+    the shape the shape-free face is warped onto (the trained stage's, see train_single)."""
+    return np.concatenate([_block_vector(b, face, template) for b in blocks])
 
 
 def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> StandardScaler:
@@ -77,14 +106,17 @@ def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> Stan
 
 
 def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True,
-                 blocks: tuple[str, ...] = tuple(SINGLE_BLOCKS)) -> TrainedSVM:
-    """The single-phase classifier on the feature blocks (default SINGLE_BLOCKS, which the model's
-    metadata "single_features" names): block-scaled features, a linear SVM with balanced class
-    weights (neutral is the rarest class of the taiwanese set, 6%, and the commonest face a robot sees)."""
+                 blocks: tuple[str, ...] | None = None, template: np.ndarray | None = None) -> TrainedSVM:
+    """The single-phase classifier on the feature blocks (default: single_blocks of the faces' point
+    count, which the model's metadata "single_features" names): block-scaled features, a linear SVM
+    with balanced class weights (neutral is the rarest class of the taiwanese set, 6%, and the
+    commonest face a robot sees). template: the shape of the shape-free face, which the model's
+    metadata "single_template" keeps (see single_template)."""
+    blocks = single_blocks(len(faces[0].points)) if blocks is None else blocks
     if mirrored:
         faces = list(faces) + [f.mirrored() for f in faces]
         y = np.concatenate([y, y])
-    parts = [np.vstack([_BLOCK_VECTORS[b](f) for f in faces]) for b in blocks]
+    parts = [np.vstack([_block_vector(b, f, template) for f in faces]) for b in blocks]
     X, yy = np.hstack(parts), np.asarray(y)
     scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
     # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.
@@ -92,6 +124,12 @@ def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = 
     svm.fit(scaler.transform(X), yy)
     how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")
     return TrainedSVM(Pipeline([("scale", scaler), ("svm", svm)]), SINGLE_C, 0.0, how, None)
+
+
+def single_template(faces: list[CanonicalFace], blocks: tuple[str, ...]) -> np.ndarray | None:
+    """The template shape of the shape-free face, from the training faces (None where the blocks
+    don't read a shape-free face)."""
+    return shape_template(faces) if "shape_free_hog" in blocks else None
 
 
 def held_out_scores(svm: TrainedSVM, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, seed: int) -> np.ndarray:

@@ -548,8 +548,10 @@ class Recognizer:
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         # Models trained before the Gabor jets name no blocks: they read shape and HOG.
         single_blocks = tuple(model.metadata.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
+        template = model.metadata.get("single_template")
+        template = None if template is None else np.asarray(template, np.float64)
         inputs = {"fusion": lambda: emotion_stages.fusion_vector(raw, emotion_stages.wrinkle_states(parameters)),
-                  "single": lambda: emotion_stages.single_vector(parameters.canonical, single_blocks)[None, :]}
+                  "single": lambda: emotion_stages.single_vector(parameters.canonical, single_blocks, template)[None, :]}
         for stage, make_input in inputs.items():
             if stage in model.svms and (stage != "single" or parameters.canonical is not None):
                 svm = model.svms[stage]
@@ -735,11 +737,15 @@ class Recognizer:
         svms["emotion"] = self._fit("emotion", X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
         if "fusion" in stages_wanted:
             svms["fusion"] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
+        single_blocks, template = None, None
         if "single" in stages_wanted:
             if any(p.canonical is None for _, p in rows):
                 raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
                                  "without that stage have none")
-            svms["single"] = emotion_stages.train_single([p.canonical for _, p in rows], emotions)
+            faces = [p.canonical for _, p in rows]
+            single_blocks = emotion_stages.single_blocks(len(faces[0].points))
+            template = emotion_stages.single_template(faces, single_blocks)
+            svms["single"] = emotion_stages.train_single(faces, emotions, blocks=single_blocks, template=template)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,
@@ -749,7 +755,8 @@ class Recognizer:
             "extra_combinations": extra_combinations,
             "adaptive_lines": self.adaptive_lines,
             "emotion_stage": emotion_stage,
-            "single_features": list(emotion_stages.SINGLE_BLOCKS) if "single" in svms else None,
+            "single_features": None if single_blocks is None else list(single_blocks),
+            "single_template": None if template is None else template.tolist(),
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},

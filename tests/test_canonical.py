@@ -15,8 +15,12 @@ from emrec.canonical import (
     anchors,
     canonical_face,
     gabor_vector,
+    shape_free_face,
+    shape_template,
     shape_vector,
     texture_vector,
+    wrinkle_jets_vector,
+    wrinkle_zone_points,
 )
 from emrec.imageio import read_image
 from emrec.points import POINT_IDS
@@ -120,3 +124,42 @@ def test_gabor_jets_ignore_brightness_and_contrast(landmarks):
     a, b = gabor_vector(face), gabor_vector(dimmer)
     assert a.shape == (68 * len(GABOR["wavelengths"]) * GABOR["orientations"],)
     assert np.abs(a - b).mean() < 0.03 * np.abs(a).mean()
+
+
+def test_wrinkle_zones_sit_where_the_wrinkles_are_and_mirror(landmarks):
+    face, _ = _canonical(landmarks, FIXTURES / "london_001_neutral.jpg")
+    zones = wrinkle_zone_points(face.points)
+    assert zones.shape == (17, 2)
+    p = face.points
+    # The forehead points lie above the brows, the cheeks below the eyes, the chin below the lips.
+    assert zones[0][1] < p[19][1] and zones[7][1] < p[24][1]
+    assert zones[3][1] > p[41][1] and zones[10][1] > p[46][1]
+    assert zones[16][1] > p[57][1]
+    # The crow's feet lie outside the eyes, each on its own side.
+    assert zones[2][0] < p[36][0] and zones[9][0] > p[45][0]
+    # A mirrored face's zones are the face's, flipped, the sides swapped.
+    m = wrinkle_zone_points(face.mirrored().points)
+    flipped = zones.copy()
+    flipped[:, 0] = CANONICAL_SIZE - 1 - flipped[:, 0]
+    np.testing.assert_allclose(m, np.vstack([flipped[7:14], flipped[0:7], flipped[14:]]), atol=1e-9)
+    assert wrinkle_jets_vector(face).shape == (17 * len(GABOR["wavelengths"]) * GABOR["orientations"],)
+
+
+def test_shape_free_face_puts_the_points_on_the_template(landmarks):
+    face, _ = _canonical(landmarks, FIXTURES / "london_002_happy.jpg")
+    other, _ = _canonical(landmarks, FIXTURES / "london_001_neutral.jpg")
+    template = shape_template([other])
+    # Symmetric: the template of a face and its mirror image's is its own mirror image.
+    mirrored = CanonicalFace(other.image, template, other.transform).mirrored().points
+    np.testing.assert_allclose(mirrored, template, atol=1e-9)
+    # On its own points a face is left as it is (away from the border).
+    same = shape_free_face(face, face.points)
+    inner = np.s_[8:-8, 8:-8]
+    assert np.abs(same.image[inner].astype(int) - face.image[inner]).mean() < 1.0
+    # A dot drawn at a point moves to where the template has that point.
+    for k in (30, 48, 57):
+        dotted = np.zeros_like(face.image)
+        cv2.circle(dotted, tuple(int(round(v)) for v in face.points[k]), 2, 255, -1)
+        warped = shape_free_face(CanonicalFace(dotted, face.points, face.transform), template).image
+        ys, xs = np.nonzero(warped > 128)
+        assert np.hypot(xs.mean() - template[k][0], ys.mean() - template[k][1]) < 1.5, k

@@ -146,6 +146,9 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     thesis = Recognizer(path, emotion_stage="thesis").recognize(FIXTURES / "london_002_happy.jpg")
     assert thesis.emotion == r.emotions["distances"]
     assert trained.model.metadata["single_features"] == list(emotion_stages.SINGLE_BLOCKS)
+    # The shape-free face's template, the median shape of the training faces, travels in the model.
+    template = np.array(trained.model.metadata["single_template"])
+    assert template.shape == (68, 2) and np.all((template > 0) & (template < 128))
     # A model trained before the Gabor jets names no feature blocks: it still reads shape + HOG.
     train = ds.subset(train_idx)
     faces = [rec.parameters(s.path).canonical for s in train.samples[::4]]
@@ -161,6 +164,17 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     face = Recognizer(old_path).parameters(FIXTURES / "london_002_happy.jpg").canonical
     x = emotion_stages.single_vector(face, emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)[None, :]
     assert old.emotions["single"] == before.svc.predict(x)[0]
+
+
+def test_single_blocks_per_backend():
+    """The contour backend's 19 points place no wrinkle zones and no shape-free face."""
+    assert emotion_stages.single_blocks(68) == tuple(emotion_stages.SINGLE_BLOCKS)
+    assert emotion_stages.single_blocks(19) == ("shape", "hog", "gabor")
+    face = Recognizer(model=None, points="landmarks").parameters(FIXTURES / "london_002_happy.jpg").canonical
+    with pytest.raises(ValueError, match="template"):
+        emotion_stages.single_vector(face, ("shape", "shape_free_hog"))
+    x = emotion_stages.single_vector(face, ("shape", "shape_free_hog"), face.points)
+    assert x.shape == (136 + 8100,)
 
 
 def test_emotion_stage_names_are_checked(tmp_path):
