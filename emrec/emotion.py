@@ -17,7 +17,11 @@ from __future__ import annotations
 import numpy as np
 from sklearn.base import clone
 from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold, cross_val_predict
+from sklearn.model_selection import (
+    StratifiedGroupKFold,
+    StratifiedKFold,
+    cross_val_predict,
+)
 from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
@@ -48,7 +52,7 @@ SINGLE_C = 0.1
 #: happy unchanged).
 #: The shape-free face's HOG and the wrinkle zones' jets (fifth session, docs/accuracy.md): at these
 #: weights taiwanese 67.15% -> 67.80% on the 10 person-independent splits, leave-one-person-out
-#: 68.51% -> 68.91%, frl_london unchanged (7-class 53.4%, neutral vs happy 88.2%).
+#: 68.51% -> 68.99%, frl_london unchanged (7-class 53.4%, neutral vs happy 88.2%).
 SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25}
 #: The blocks that need the 68 landmarks: the contour backend's 19 points place no wrinkle zones,
 #: and too few triangles for a shape-free face.

@@ -159,7 +159,7 @@ def test_shape_free_face_puts_the_points_on_the_template(landmarks):
     # A dot drawn at a point moves to where the template has that point.
     for k in (30, 48, 57):
         dotted = np.zeros_like(face.image)
-        cv2.circle(dotted, tuple(int(round(v)) for v in face.points[k]), 2, 255, -1)
+        cv2.circle(dotted, tuple(int(c) for c in np.rint(face.points[k])), 2, 255, -1)
         warped = shape_free_face(CanonicalFace(dotted, face.points, face.transform), template).image
         ys, xs = np.nonzero(warped > 128)
         assert np.hypot(xs.mean() - template[k][0], ys.mean() - template[k][1]) < 1.5, k
