@@ -161,10 +161,14 @@ def gabor_vector(face: CanonicalFace) -> np.ndarray:
     """Gabor jets: at each point, the magnitude of the response of each Gabor filter (GABOR), of
     the face image scaled to zero mean and unit variance (68 x 40 values with the landmark backend,
     19 x 40 with the contour backend). Local and oriented where HOG is pooled over fixed cells: it
-    reads the texture around each feature where the points moved it (a furrowed brow, a raised cheek).
+    reads the texture around each feature where the points moved it (a furrowed brow, a raised cheek)."""
+    return gabor_jets(face, face.points).ravel()
 
-    Computed only at the points (a window per point times the bank, in float32), not as whole
-    filtered images: ~0.2 ms instead of ~25 ms for 80 filterings of the face."""
+
+def gabor_jets(face: CanonicalFace, points: np.ndarray) -> np.ndarray:
+    """(len(points), 40): the Gabor jets (as gabor_vector) of the face image at the given canonical
+    points. Computed only at the points (a window per point times the bank, in float32), not as
+    whole filtered images: ~0.2 ms instead of ~25 ms for 80 filterings of the face."""
     kernels = _gabor_kernels()
     half = GABOR["half"]
     img = face.image.astype(np.float32)
@@ -174,43 +178,51 @@ def gabor_vector(face: CanonicalFace) -> np.ndarray:
     # Every window of the padded image as a view (no copy), then the points' windows: the window
     # of point (x, y) is centred on it.
     windows = np.lib.stride_tricks.sliding_window_view(img, (size, size))
-    xy = np.clip(np.rint(face.points).astype(int), 0, CANONICAL_SIZE - 1)
+    xy = np.clip(np.rint(points).astype(int), 0, CANONICAL_SIZE - 1)
     responses = windows[xy[:, 1], xy[:, 0]].reshape(len(xy), -1) @ kernels.T
-    return np.hypot(responses[:, 0::2], responses[:, 1::2]).ravel().astype(np.float64)
+    return np.hypot(responses[:, 0::2], responses[:, 1::2]).astype(np.float64)
 
 
 # --- The wrinkle zones' Gabor jets (68-point faces) -------------------------------------------
 
-#: Where the wrinkles and bulges of the AUs show, placed from the 68 landmarks, in eye distances
-#: (the rules of the thesis's wrinkle zones, Figure 5.9, read on the canonical face): per side, the
+#: Where the wrinkles and bulges of the AUs show, placed from the 68 landmarks, in eye distances:
+#: the thesis's list of where transient features appear (2.1.2, Figure 2.2: forehead, outer eye
+#: regions, between the brows, around the nose, outer mouth regions, chin), of which its own
+#: wrinkle zones (Figure 5.8) are two, between the brows and between nose and mouth. Per side, the
 #: forehead above the brow's middle and above its inner end (AU1/2), the crow's feet beside the
 #: outer eye corner and the cheek below the lower lid (AU6), the nasolabial fold between nostril and
 #: lip corner (AU9/10/12), beside the lip corner (AU14) and the side of the nose (AU9); in the
 #: middle, the root of the nose between the brows (AU4), the forehead above it and the chin (AU17).
+#: The jets at the 68 points sit on the features' edges, where the furrows between them don't show.
 #: Each side's entries: (iBUG points averaged, outward shift, downward shift).
 _WRINKLE_ZONES_RIGHT = (((19,), 0.0, -0.30), ((21,), 0.0, -0.25), ((36,), 0.15, 0.0), ((41, 40), 0.0, 0.30),
                         ((31, 48), 0.0, 0.0), ((48,), 0.12, 0.0), ((39, 28), 0.0, 0.0))
 _WRINKLE_ZONES_MIDDLE = (((21, 22), 0.0, 0.0), ((21, 22), 0.0, -0.25), ((57, 8), 0.0, 0.0))
 
 
-def wrinkle_zone_points(points: np.ndarray) -> np.ndarray:
-    """(17, 2): the wrinkle zones' points (see _WRINKLE_ZONES_RIGHT) of a face's 68 canonical points,
-    the right side's, the left side's (their mirror images: the same rules on the mirrored points)
-    and the middle's, so that a mirrored face's zones are the mirror images of the face's."""
-    out = []
+def _wrinkle_zone_rules() -> tuple[np.ndarray, np.ndarray]:
+    """The zones as a (17, 68) averaging matrix and (17, 2) shifts in eye distances: the right
+    side's zones, the left side's (the same rules on the mirror points) and the middle's."""
+    rules = []
     for side, outward in ((0, -1.0), (1, 1.0)):
         for ids, across, down in _WRINKLE_ZONES_RIGHT:
-            ids = ids if side == 0 else tuple(int(IBUG_MIRROR[i]) for i in ids)
-            out.append(points[list(ids)].mean(axis=0) + CANONICAL_IOD * np.array([outward * across, down]))
-    for ids, across, down in _WRINKLE_ZONES_MIDDLE:
-        out.append(points[list(ids)].mean(axis=0) + CANONICAL_IOD * np.array([across, down]))
-    return np.array(out)
+            rules.append((ids if side == 0 else tuple(int(IBUG_MIRROR[i]) for i in ids), outward * across, down))
+    rules += list(_WRINKLE_ZONES_MIDDLE)
+    weights, shifts = np.zeros((len(rules), 68)), np.zeros((len(rules), 2))
+    for k, (ids, across, down) in enumerate(rules):
+        weights[k, list(ids)] = 1.0 / len(ids)
+        shifts[k] = (across, down)
+    return weights, shifts
 
 
-def wrinkle_jets_vector(face: CanonicalFace) -> np.ndarray:
-    """Gabor jets (as gabor_vector) at the wrinkle zones' points (17 x 40 values): the jets at the 68
-    points sit on the features' edges, where the furrows between them don't show."""
-    return gabor_vector(CanonicalFace(face.image, wrinkle_zone_points(face.points), face.transform))
+_WRINKLE_WEIGHTS, _WRINKLE_SHIFTS = _wrinkle_zone_rules()
+
+
+def wrinkle_zone_points(points: np.ndarray) -> np.ndarray:
+    """(17, 2): the wrinkle zones' points (see _WRINKLE_ZONES_RIGHT) of a face's 68 canonical points,
+    the right side's, the left side's and the middle's, so that a mirrored face's zones are the
+    mirror images of the face's."""
+    return _WRINKLE_WEIGHTS @ points + CANONICAL_IOD * _WRINKLE_SHIFTS
 
 
 # --- The shape-free face (68-point faces) -----------------------------------------------------
@@ -249,7 +261,9 @@ def _template_warp(template: np.ndarray):
         b = np.einsum("nij,nj->ni", affine[:, :2], grid - affine[:, 2])
         weights = np.c_[b, 1.0 - b.sum(axis=1)]
         rows = np.repeat(np.arange(len(grid)), 3)
-        _warps[key] = csr_matrix((weights.ravel(), (rows, tri.simplices[simplex].ravel())), shape=(len(grid), len(nodes)))
+        # float32, the precision of cv2.remap's maps, so the product needs no conversion.
+        _warps[key] = csr_matrix((weights.ravel().astype(np.float32), (rows, tri.simplices[simplex].ravel())),
+                                 shape=(len(grid), len(nodes)))
         if len(_warps) > 4:
             _warps.pop(next(iter(_warps)))
     return _warps[key]
@@ -259,9 +273,9 @@ def shape_free_face(face: CanonicalFace, template: np.ndarray) -> CanonicalFace:
     """The face warped piecewise-affinely so that its points sit on the template's: the texture
     with the expression's shape taken out (the "canonical appearance" of Lucey et al. 2010), so
     that what HOG reads in it is what the shape doesn't tell (teeth, furrows, bulges)."""
-    xy = _template_warp(template) @ np.vstack([face.points, _BORDER])
-    xy = xy.reshape(CANONICAL_SIZE, CANONICAL_SIZE, 2).astype(np.float32)
-    image = cv2.remap(face.image, xy[..., 0], xy[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    xy = _template_warp(template) @ np.vstack([face.points, _BORDER]).astype(np.float32)
+    xy = xy.reshape(CANONICAL_SIZE, CANONICAL_SIZE, 2)
+    image = cv2.remap(face.image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return CanonicalFace(image, np.array(template, np.float64), face.transform)
 
 

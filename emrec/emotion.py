@@ -28,12 +28,12 @@ from sklearn.svm import LinearSVC
 
 from .canonical import (
     CanonicalFace,
-    gabor_vector,
+    gabor_jets,
     shape_free_texture_vector,
     shape_template,
     shape_vector,
     texture_vector,
-    wrinkle_jets_vector,
+    wrinkle_zone_points,
 )
 from .classifier import TrainedSVM
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
@@ -59,7 +59,7 @@ SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, 
 LANDMARK_BLOCKS = ("shape_free_hog", "wrinkle_jets")
 #: The blocks of models trained before the Gabor jets (their metadata names no blocks).
 SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
-_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector, "gabor": gabor_vector, "wrinkle_jets": wrinkle_jets_vector}
+_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector}
 #: The fusion classifier's C (multinomial logistic regression on 30 inputs; not sensitive).
 FUSION_C = 1.0
 #: Folds of the held-out ROI scores the fusion stage trains on.
@@ -87,18 +87,27 @@ def single_blocks(n_points: int) -> tuple[str, ...]:
     return tuple(b for b in SINGLE_BLOCKS if n_points == 68 or b not in LANDMARK_BLOCKS)
 
 
-def _block_vector(block: str, face: CanonicalFace, template: np.ndarray | None) -> np.ndarray:
-    if block == "shape_free_hog":
+def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None) -> list[np.ndarray]:
+    """The named blocks of one face, in order; the two jet blocks in one Gabor pass."""
+    jet_points = {"gabor": lambda: face.points, "wrinkle_jets": lambda: wrinkle_zone_points(face.points)}
+    jet_blocks = [b for b in blocks if b in jet_points]
+    done: dict[str, np.ndarray] = {}
+    if jet_blocks:
+        points = [jet_points[b]() for b in jet_blocks]
+        jets = gabor_jets(face, np.vstack(points))
+        for b, part in zip(jet_blocks, np.split(jets, np.cumsum([len(p) for p in points])[:-1])):
+            done[b] = part.ravel()
+    if "shape_free_hog" in blocks:
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
-        return shape_free_texture_vector(face, template)
-    return _BLOCK_VECTORS[block](face)
+        done["shape_free_hog"] = shape_free_texture_vector(face, template)
+    return [done[b] if b in done else _BLOCK_VECTORS[b](face) for b in blocks]
 
 
 def single_vector(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None = None) -> np.ndarray:
     """The single-phase classifier's input: the named blocks in order (see canonical.py); template:
     the shape the shape-free face is warped onto (the trained stage's, see train_single)."""
-    return np.concatenate([_block_vector(b, face, template) for b in blocks])
+    return np.concatenate(_block_vectors(face, blocks, template))
 
 
 def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> StandardScaler:
@@ -120,7 +129,8 @@ def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = 
     if mirrored:
         faces = list(faces) + [f.mirrored() for f in faces]
         y = np.concatenate([y, y])
-    parts = [np.vstack([_block_vector(b, f, template) for f in faces]) for b in blocks]
+    per_face = [_block_vectors(f, blocks, template) for f in faces]
+    parts = [np.vstack([v[k] for v in per_face]) for k in range(len(blocks))]
     X, yy = np.hstack(parts), np.asarray(y)
     scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
     # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.

@@ -14,12 +14,12 @@ from emrec.canonical import (
     CanonicalFace,
     anchors,
     canonical_face,
+    gabor_jets,
     gabor_vector,
     shape_free_face,
     shape_template,
     shape_vector,
     texture_vector,
-    wrinkle_jets_vector,
     wrinkle_zone_points,
 )
 from emrec.imageio import read_image
@@ -142,7 +142,10 @@ def test_wrinkle_zones_sit_where_the_wrinkles_are_and_mirror(landmarks):
     flipped = zones.copy()
     flipped[:, 0] = CANONICAL_SIZE - 1 - flipped[:, 0]
     np.testing.assert_allclose(m, np.vstack([flipped[7:14], flipped[0:7], flipped[14:]]), atol=1e-9)
-    assert wrinkle_jets_vector(face).shape == (17 * len(GABOR["wavelengths"]) * GABOR["orientations"],)
+    jets = gabor_jets(face, zones)
+    assert jets.shape == (17, len(GABOR["wavelengths"]) * GABOR["orientations"])
+    # The same jets as at a face's own points.
+    np.testing.assert_allclose(jets, gabor_vector(CanonicalFace(face.image, zones, face.transform)).reshape(17, -1))
 
 
 def test_shape_free_face_puts_the_points_on_the_template(landmarks):
