@@ -243,7 +243,7 @@ def _template_warp(template: np.ndarray):
     """The shape-free warp of a template as a sparse (pixels, points + border) matrix W: pixel p of
     the shape-free face comes from W[p] @ (the face's points and the border), the barycentric
     coordinates of p in its Delaunay triangle of the template. Computed once per template; a
-    sparse product costs ~0.05 ms where gathering each pixel's triangle costs ~0.8 ms."""
+    sparse product costs ~0.1 ms where gathering each pixel's triangle cost ~0.8 ms."""
     key = np.asarray(template, np.float64).tobytes()
     if key not in _warps:
         from scipy.sparse import csr_matrix
@@ -253,10 +253,9 @@ def _template_warp(template: np.ndarray):
         tri = Delaunay(nodes)
         grid = np.stack(np.meshgrid(np.arange(CANONICAL_SIZE), np.arange(CANONICAL_SIZE)), -1).reshape(-1, 2).astype(np.float64)
         simplex = tri.find_simplex(grid)
-        # A template point outside the square would leave pixels in no triangle: they take the
-        # nearest triangle's (extrapolated) coordinates, still a continuous map.
+        # The border's corners are nodes, so every pixel lies in a triangle.
         if (simplex < 0).any():
-            simplex[simplex < 0] = tri.find_simplex(np.clip(grid[simplex < 0], 0.5, CANONICAL_SIZE - 1.5))
+            raise ValueError("the shape-free face's triangles don't cover the canonical square")
         affine = tri.transform[simplex]
         b = np.einsum("nij,nj->ni", affine[:, :2], grid - affine[:, 2])
         weights = np.c_[b, 1.0 - b.sum(axis=1)]
