@@ -89,11 +89,10 @@ def single_blocks(n_points: int) -> tuple[str, ...]:
 
 def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None) -> list[np.ndarray]:
     """The named blocks of one face, in order; the two jet blocks in one Gabor pass."""
-    jet_points = {"gabor": lambda: face.points, "wrinkle_jets": lambda: wrinkle_zone_points(face.points)}
-    jet_blocks = [b for b in blocks if b in jet_points]
+    jet_blocks = [b for b in blocks if b in ("gabor", "wrinkle_jets")]
     done: dict[str, np.ndarray] = {}
     if jet_blocks:
-        points = [jet_points[b]() for b in jet_blocks]
+        points = [face.points if b == "gabor" else wrinkle_zone_points(face.points) for b in jet_blocks]
         jets = gabor_jets(face, np.vstack(points))
         for b, part in zip(jet_blocks, np.split(jets, np.cumsum([len(p) for p in points])[:-1])):
             done[b] = part.ravel()
