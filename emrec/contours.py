@@ -356,7 +356,7 @@ def detect_contours(
         ROI, no components (ContourResult.components is empty), no lip check and no further ROI2
         passes, which all serve the contour points only. The wrinkle zones are fixed (Figure 5.8),
         so the wrinkle states are the first pass's of components=True without its fallback.
-    Where the ROI2 blur leaves doubtful lips (_doubtful_roi2: faint lips fade under it), ROI2 is
+    Where the ROI2 blur leaves doubtful lips (_check_lips: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
     ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's results
     reused: the points are the median of the passes' (points.contour_points).
@@ -383,14 +383,10 @@ def detect_contours(
     return result
 
 
-def _doubtful_roi2(result: ContourResult) -> bool:
-    """Lips narrower than a mouth, or no nose above the upper lip (the upper lip counted among
-    the nose, section 6.2.3), or feature points that fail (points.contour_points)."""
-    return _check_lips(result)[0]
-
-
 def _check_lips(result: ContourResult):
-    """(_doubtful_roi2, the points where they were located and didn't fail, else None)."""
+    """(doubtful, points): doubtful where the lips are narrower than a mouth, or there is no nose
+    above the upper lip (the upper lip counted among the nose, section 6.2.3), or the feature
+    points fail (points.contour_points); points where they were located and didn't fail, else None."""
     from .points import contour_points  # points builds on this module
 
     if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:

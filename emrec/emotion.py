@@ -59,7 +59,6 @@ SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, 
 LANDMARK_BLOCKS = ("shape_free_hog", "wrinkle_jets")
 #: The blocks of models trained before the Gabor jets (their metadata names no blocks).
 SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
-_BLOCK_VECTORS = {"shape": shape_vector, "hog": texture_vector}
 #: The fusion classifier's C (multinomial logistic regression on 30 inputs; not sensitive).
 FUSION_C = 1.0
 #: Folds of the held-out ROI scores the fusion stage trains on.
@@ -100,7 +99,11 @@ def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.nd
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
         done["shape_free_hog"] = shape_free_texture_vector(face, template)
-    return [done[b] if b in done else _BLOCK_VECTORS[b](face) for b in blocks]
+    if "shape" in blocks:
+        done["shape"] = shape_vector(face)
+    if "hog" in blocks:
+        done["hog"] = texture_vector(face)
+    return [done[b] for b in blocks]
 
 
 def single_vector(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None = None) -> np.ndarray:

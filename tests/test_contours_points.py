@@ -150,11 +150,11 @@ def test_eye_corners_are_where_the_lids_meet_not_the_crease_beyond():
 
 
 def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
-    from emrec.contours import EdgeOptions, _doubtful_roi2
+    from emrec.contours import EdgeOptions, _check_lips
 
     face = acquire_face(read_image(FIXTURES[0]))
     result = detect_contours(face.grey)
-    assert not _doubtful_roi2(result)
+    assert not _check_lips(result)[0]
     # Without the fallback the result is the single pass's.
     single = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0))
     assert set(single.components) == set(result.components)
