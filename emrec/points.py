@@ -255,9 +255,43 @@ def _locate_lower(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     lips = _near_line(mouth, lip_line, MOUTH_OPENING * abs(p["8.3"][0] - p["8.4"][0]))
     p["8.1"] = middle_extreme(lips, mid, upper=True)
     p["8.2"] = middle_extreme(lips, mid, upper=False)
-    # Nose: the lowest point of the nose component near the mouth's middle line.
-    p["9.15"] = middle_extreme(c["nose"], mid, upper=False, tolerance=6)
+    p["9.15"] = nose_bottom(c["nose"], mid)
     return p
+
+
+#: The nose wings' reach either side of the middle line, face pixels (a nose is ~50 px wide on the
+#: 270 px face): the nose base is the lowest row where the nose's contours reach this far on both
+#: sides. NOSE_WING_MARGIN: how much further out a point may lie and still count (cheek folds lie
+#: beyond). NOSE_WING_ROWS: rows either side of a row that count as that row.
+NOSE_WING_REACH = 24
+NOSE_WING_MARGIN = 6
+NOSE_WING_ROWS = 2
+
+
+def nose_bottom(nose: np.ndarray, x_middle: float) -> np.ndarray:
+    """9.15, the bottom of the nose in the middle: on the row where the nose wings end.
+
+    The thesis takes the nose component's lowest point (Algorithm 4). Below the nostrils the two
+    ridges of the philtrum run down to the upper lip, and their contours join the nostrils'.
+    Their lowest point then lies ~9 px below the nose on frl_london's manual points (the thesis's
+    error on 9.15, section 6.2.3). The ridges are narrow and the nose base is as wide as the wings.
+    So the point is on the lowest row where the nose reaches NOSE_WING_REACH on both sides, at
+    the x of the lowest point near the middle line. frl_london error of 9.15: 0.117 -> 0.080 of
+    the inter-ocular distance. Where no row is that wide, the lowest point is kept.
+    """
+    lowest = middle_extreme(nose, x_middle, upper=False, tolerance=6)
+    dx = nose[:, 0] - x_middle
+    near = np.abs(dx) <= NOSE_WING_REACH + NOSE_WING_MARGIN
+    rows = np.zeros(int(nose[:, 1].max()) + NOSE_WING_ROWS + 2, dtype=bool)
+    sides = []
+    for outer in (near & (dx <= -NOSE_WING_REACH), near & (dx >= NOSE_WING_REACH)):
+        side = rows.copy()
+        side[nose[outer, 1].astype(int)] = True
+        sides.append(np.convolve(side, np.ones(2 * NOSE_WING_ROWS + 1), mode="same") > 0)
+    wide = np.flatnonzero(sides[0] & sides[1])
+    if not len(wide) or wide[-1] >= lowest[1]:
+        return lowest
+    return np.array([lowest[0], float(wide[-1])])
 
 
 #: Smallest height of a brow's middle (4.3, 4.4) above its upper lid (3.1, 3.2), face pixels

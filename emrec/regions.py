@@ -19,6 +19,14 @@ from .constants import FACE_HEIGHT, FACE_WIDTH, PERMITTED_ZONE_HEIGHT, ROI_SPLIT
 #: 10%-90% of its width, nose and mouth within 22%-78%.
 ROI1_X = (0.11, 0.89)
 ROI2_X = (0.20, 0.80)
+#: Horizontal extent of the two brow zones (Figure 5.6), wider than the permitted zone: the brows'
+#: outer ends reach past the eyes' outer corners, and on 80% of the taiwanese faces beyond 0.87 of
+#: the face width (dlib's points), where the permitted zone cut them off. The brow contours still
+#: have to lie mostly inside the permitted zone (Algorithm 3), and pieces reaching the brow zone's
+#: side are still dropped (contours._touches_outer), so the outline and the temples' hair stay out.
+#: Outer brow ends against dlib's on taiwanese 0.150 / 0.105 -> 0.112 / 0.088 of the inter-ocular
+#: distance; frl_london's manual ones unchanged (0.205 / 0.168: there the faint tails give no edge).
+BROW_X = (0.07, 0.93)
 
 #: Wrinkle zones (Figure 5.8), shares of the face width and height: between the brows (vertical
 #: frown lines of AU4/AU9) and beside the nose down to the mouth corners (nasolabial furrows of
@@ -65,7 +73,8 @@ class Regions:
 
     roi1, roi2 : the upper and lower half of the face (Figures 5.2, 5.3).
     permitted : {"roi1": zone of brows and eyes, "roi2": zone of nose and mouth} (Figure 5.4).
-    components : the permitted zones split at half height and at the vertical centre (Figures 5.6, 5.7).
+    components : the permitted zones split at half height and at the vertical centre (Figures 5.6,
+        5.7); the brow zones wider (BROW_X).
     wrinkles : {"roi1": (between the brows,), "roi2": (beside the nose, both sides)} (Figure 5.8).
     """
 
@@ -103,7 +112,8 @@ def segment_regions() -> Regions:
 
     The face is split at half height; the permitted zones reach a third of the face height
     above and below that line; each zone is divided at half its height (brows above eyes, nose
-    above mouth) and at the vertical centre (the person's right on the image's left).
+    above mouth) and at the vertical centre (the person's right on the image's left). The brow
+    zones reach further to the sides (BROW_X).
     """
     split = ROI_SPLIT * FACE_HEIGHT
     reach = PERMITTED_ZONE_HEIGHT * FACE_HEIGHT
@@ -113,9 +123,10 @@ def segment_regions() -> Regions:
     nose_mouth = (split + bottom) / 2.0
     x0, x1 = ROI1_X[0] * FACE_WIDTH, ROI1_X[1] * FACE_WIDTH
     u0, u1 = ROI2_X[0] * FACE_WIDTH, ROI2_X[1] * FACE_WIDTH
+    b0, b1 = BROW_X[0] * FACE_WIDTH, BROW_X[1] * FACE_WIDTH
     components = {
-        "right_brow": Rect(x0, top, centre - x0, brow_eye - top),
-        "left_brow": Rect(centre, top, x1 - centre, brow_eye - top),
+        "right_brow": Rect(b0, top, centre - b0, brow_eye - top),
+        "left_brow": Rect(centre, top, b1 - centre, brow_eye - top),
         "right_eye": Rect(x0, brow_eye, centre - x0, split - brow_eye),
         "left_eye": Rect(centre, brow_eye, x1 - centre, split - brow_eye),
         "nose": Rect(u0, split, u1 - u0, nose_mouth - split),

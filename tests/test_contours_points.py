@@ -149,6 +149,25 @@ def test_eye_corners_are_where_the_lids_meet_not_the_crease_beyond():
     assert abs(left[1] - 100) <= 2 and abs(right[1] - 100) <= 2
 
 
+def test_nose_bottom_is_where_the_wings_end_not_the_philtrum_below():
+    # Two nose wings (circles of radius 8 centred 22 px either side of the middle line x 135,
+    # lowest at row 190), the nose base between them on row 188, and the philtrum's two ridges
+    # running on down to row 205 near the middle: 9.15 is on the wings' lowest row (give or take
+    # the rows that count as it), at the middle, not at the ridges' end.
+    from emrec.points import NOSE_WING_ROWS, nose_bottom
+
+    t = np.linspace(0, 2 * np.pi, 100)
+    wings = np.vstack([np.column_stack([135 + side * 22 + 8 * np.cos(t), 182 + 8 * np.sin(t)]) for side in (-1, 1)])
+    base = np.column_stack([np.arange(123, 148), np.full(25, 188)])
+    ridges = np.vstack([np.column_stack([np.full(18, x), np.arange(188, 206)]) for x in (131, 139)])
+    nose = np.vstack([wings, base, ridges]).round().astype(np.int32)
+    x, y = nose_bottom(nose, 135.0)
+    assert abs(x - 135) <= 6 and 189 <= y <= 190 + NOSE_WING_ROWS
+    # Without the ridges the lowest point near the middle is the nose base itself.
+    x, y = nose_bottom(np.vstack([wings, base]).round().astype(np.int32), 135.0)
+    assert abs(x - 135) <= 6 and y == 188
+
+
 def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
     from emrec.contours import EdgeOptions, _check_lips
 

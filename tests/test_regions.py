@@ -31,6 +31,14 @@ def test_components_split_at_half_zone_height_and_centre():
     assert set(c) == set(ROI1_COMPONENTS) | set(ROI2_COMPONENTS)
 
 
+def test_brow_zones_reach_past_the_permitted_zone_to_the_sides():
+    # The brows' outer ends lie beyond the eyes' (BROW_X); the eye zones keep the permitted zone's sides.
+    c, p1 = REGIONS.components, REGIONS.permitted["roi1"]
+    assert c["right_brow"].x < p1.x == c["right_eye"].x
+    assert c["left_brow"].x1 > p1.x1 == c["left_eye"].x1
+    assert c["right_brow"].x1 == c["left_brow"].x == FACE_WIDTH / 2
+
+
 def test_wrinkle_zones_lie_between_the_brows_and_beside_the_nose():
     (brows,) = REGIONS.wrinkles["roi1"]
     assert brows.x < FACE_WIDTH / 2 < brows.x1 and brows.y1 <= REGIONS.split_y
