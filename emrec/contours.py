@@ -318,7 +318,7 @@ def _components(
         keep = is_used[owner]
         used_pts, used_owner = pts[keep], owner[keep]
         for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-            sel = np.flatnonzero(regions.components[name].contains(used_pts))
+            sel = np.flatnonzero(regions.in_component(name, used_pts))
             if not len(sel):
                 continue
             who = used_owner[sel]

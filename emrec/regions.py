@@ -27,6 +27,16 @@ ROI2_X = (0.20, 0.80)
 #: Outer brow ends against dlib's on taiwanese 0.150 / 0.105 -> 0.112 / 0.088 of the inter-ocular
 #: distance; frl_london's manual ones unchanged (0.205 / 0.168: there the faint tails give no edge).
 BROW_X = (0.07, 0.93)
+#: The brow / eye division line drops towards the sides: from BROW_EYE_DROP_FROM of the face width
+#: either side of the centre line (about the eyes' middles) down to BROW_EYE_DROP of the face height
+#: lower at the face's sides. The brows' outer ends descend below their middles, and on 61% of
+#: frl_london's manual points the outer end lies below the level line, which cut the tail off (the
+#: lid creases beyond the outer eye corners go to the brow zone too). Mean NME on frl_london
+#: 0.1073 -> 0.1050 (4.5 / 4.6 0.205 / 0.168 -> 0.198 / 0.155; the eyes 0.094 -> 0.092), against
+#: dlib's points on taiwanese 0.0920 -> 0.0915; a steeper or earlier drop lost more taiwanese faces
+#: (a brow no longer above its eye: 0.06 of the height from 0.15 of the width, 10 of 407).
+BROW_EYE_DROP = 0.04
+BROW_EYE_DROP_FROM = 0.2
 
 #: Wrinkle zones (Figure 5.8), shares of the face width and height: between the brows (vertical
 #: frown lines of AU4/AU9) and beside the nose down to the mouth corners (nasolabial furrows of
@@ -87,6 +97,26 @@ class Regions:
     wrinkles: dict[str, tuple[Rect, ...]]
     brow_eye_y: float
     nose_mouth_y: float
+
+    def brow_eye_line(self, xs: np.ndarray) -> np.ndarray:
+        """The brow / eye division line's row at each x: brow_eye_y in the middle, lower towards
+        the sides (BROW_EYE_DROP)."""
+        beyond = np.abs(np.asarray(xs, dtype=np.float64) - self.centre_x) / FACE_WIDTH - BROW_EYE_DROP_FROM
+        return self.brow_eye_y + BROW_EYE_DROP * FACE_HEIGHT * np.clip(beyond / (0.5 - BROW_EYE_DROP_FROM), 0.0, 1.0)
+
+    def in_component(self, name: str, points: np.ndarray) -> np.ndarray:
+        """Boolean mask of the (N, 2) points in the component's zone (Figures 5.6, 5.7): its
+        rectangle, but the brow and eye zones divided by brow_eye_line rather than at one row
+        (borders included in both, as Rect.contains)."""
+        zone = self.components[name]
+        if name not in ROI1_COMPONENTS:
+            return zone.contains(points)
+        p = np.asarray(points).reshape(-1, 2)
+        line = self.brow_eye_line(p[:, 0])
+        inside = (p[:, 0] >= zone.x) & (p[:, 0] <= zone.x1)
+        if name.endswith("brow"):
+            return inside & (p[:, 1] >= zone.y) & (p[:, 1] <= line)
+        return inside & (p[:, 1] >= line) & (p[:, 1] <= zone.y1)
 
     def with_lines(self, brow_eye_y: float, nose_mouth_y: float) -> "Regions":
         """The same regions with the brow / eye and nose / mouth division lines moved."""

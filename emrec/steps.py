@@ -100,8 +100,9 @@ def step_images(
         for z in regions.wrinkles[roi]:
             _rect(img, z, ORANGE, 1, dy)
         _draw(img, contours.wrinkle_contours[roi], YELLOW, dy)
-        line_y = int((regions.brow_eye_y if roi == "roi1" else regions.nose_mouth_y) - dy)
-        cv2.line(img, (0, line_y), (img.shape[1], line_y), RED, 1)
+        xs = np.arange(img.shape[1])
+        line = regions.brow_eye_line(xs) if roi == "roi1" else np.full(len(xs), regions.nose_mouth_y)
+        cv2.polylines(img, [np.column_stack([xs, line - dy]).round().astype(np.int32)], False, RED, 1)
         cv2.line(img, (int(regions.centre_x), 0), (int(regions.centre_x), img.shape[0]), RED, 1)
         out[f"07_components_wrinkles_{roi}"] = img
     if points is not None:

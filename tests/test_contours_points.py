@@ -46,9 +46,8 @@ def test_permitted_contours_follow_algorithm_3(analysed):
 def test_components_lie_in_their_zones(analysed):
     _, result, _ = analysed
     for name, pts in result.components.items():
-        zone = result.regions.components[name]
         assert len(pts) > COMPONENT_MIN_POINTS, name
-        assert zone.contains(pts).all(), name
+        assert result.regions.in_component(name, pts).all(), name
 
 
 def test_wrinkles_are_long_contours_in_wrinkle_zones(analysed):
@@ -220,8 +219,9 @@ def test_component_pieces_are_each_used_contours_points_in_the_zone(analysed, mo
         used = np.flatnonzero(sizes > COMPONENT_MIN_POINTS)[::2]  # any subset of the contours
         module._components({roi: found}, {roi: (np.vstack(found), sizes, starts, used)}, result.regions)
         for name in names:
-            zone = result.regions.components[name]
-            expected = [(int(i), found[i][zone.contains(found[i])]) for i in used if zone.contains(found[i]).any()]
+            def inside(c):
+                return result.regions.in_component(name, c)
+            expected = [(int(i), found[i][inside(found[i])]) for i in used if inside(found[i]).any()]
             assert [i for i, _ in given[name]] == [i for i, _ in expected], name
             for (_, piece), (_, want) in zip(given[name], expected):
                 np.testing.assert_array_equal(piece, want)

@@ -39,6 +39,24 @@ def test_brow_zones_reach_past_the_permitted_zone_to_the_sides():
     assert c["right_brow"].x1 == c["left_brow"].x == FACE_WIDTH / 2
 
 
+def test_brow_eye_line_drops_towards_the_sides_only():
+    from emrec.regions import BROW_EYE_DROP
+
+    line = REGIONS.brow_eye_line(np.array([FACE_WIDTH / 2, FACE_WIDTH * 0.35, FACE_WIDTH * 0.1, 0.0, FACE_WIDTH]))
+    # Level between the eyes' middles, lower beyond them, BROW_EYE_DROP of the height at the sides.
+    assert line[0] == line[1] == REGIONS.brow_eye_y
+    assert REGIONS.brow_eye_y < line[2] < line[3] == line[4] == REGIONS.brow_eye_y + BROW_EYE_DROP * FACE_HEIGHT
+    # A point just below the level line at the outer side is the brow's, in the middle the eye's.
+    outer, inner = (40.0, REGIONS.brow_eye_y + 3), (110.0, REGIONS.brow_eye_y + 3)
+    assert REGIONS.in_component("right_brow", np.array([outer])).all()
+    assert not REGIONS.in_component("right_eye", np.array([outer])).any()
+    assert REGIONS.in_component("right_eye", np.array([inner])).all()
+    assert not REGIONS.in_component("right_brow", np.array([inner])).any()
+    # Nose and mouth keep their rectangles.
+    pts = np.array([[135.0, 190.0], [135.0, 210.0]])
+    assert (REGIONS.in_component("nose", pts) == REGIONS.components["nose"].contains(pts)).all()
+
+
 def test_wrinkle_zones_lie_between_the_brows_and_beside_the_nose():
     (brows,) = REGIONS.wrinkles["roi1"]
     assert brows.x < FACE_WIDTH / 2 < brows.x1 and brows.y1 <= REGIONS.split_y
