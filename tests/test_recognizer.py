@@ -120,9 +120,11 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     assert ev.accuracy > majority + 0.05, "better than always answering the largest class"
     assert evaluation.roi_accuracy["distances"]["roi2"] > majority
     assert ev.matrix.sum() == len(test)
-    # The stages beyond the thesis, on the same split: both ahead of the thesis's.
+    # The stages beyond the thesis, on the same split. With the contour points the fusion stage is
+    # level with the thesis's (10 splits: 40.1% against 40.4%, docs/accuracy.md; it is ahead with
+    # the landmark points, below), the single-phase stage well ahead.
     assert set(evaluation.evaluations) == {"distances", "angles", "fusion", "single"}
-    assert evaluation.evaluations["fusion"].accuracy > ev.accuracy
+    assert evaluation.evaluations["fusion"].accuracy > max(majority + 0.05, ev.accuracy - 0.03)
     assert evaluation.evaluations["single"].accuracy > ev.accuracy + 0.1
 
 
@@ -138,6 +140,9 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     report = trained.evaluate(ds.subset(test_idx))
     acc = {k: e.accuracy for k, e in report.evaluations.items()}
     assert acc["single"] > 0.55 and acc["single"] > acc["distances"] + 0.1, acc
+    # The fusion of the ROI SVMs' scores is ahead of the thesis's stage with these points (10 splits:
+    # 52.3% against 44.3%).
+    assert acc["fusion"] > acc["distances"] + 0.03, acc
     r = trained.recognize(FIXTURES / "london_002_happy.jpg")
     assert r.emotion == r.emotions["single"] and r.emotion_stage == "single"
     assert set(r.emotions) == {"distances", "angles", "fusion", "single"}
