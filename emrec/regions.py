@@ -32,9 +32,10 @@ BROW_X = (0.07, 0.93)
 #: lower at the face's sides. The brows' outer ends descend below their middles, and on 61% of
 #: frl_london's manual points the outer end lies below the level line, which cut the tail off (the
 #: lid creases beyond the outer eye corners go to the brow zone too). Mean NME on frl_london
-#: 0.1073 -> 0.1050 (4.5 / 4.6 0.205 / 0.168 -> 0.198 / 0.155; the eyes 0.094 -> 0.092), against
-#: dlib's points on taiwanese 0.0920 -> 0.0915; a steeper or earlier drop lost more taiwanese faces
-#: (a brow no longer above its eye: 0.06 of the height from 0.15 of the width, 10 of 407).
+#: 0.1073 -> 0.1051 (4.5 / 4.6 0.205 / 0.168 -> 0.198 / 0.155; the eyes 0.094 -> 0.092), against
+#: dlib's points on taiwanese 0.0929 -> 0.0924 (docs/points.md, "Sixth session"). A steeper or
+#: earlier drop lost more taiwanese faces (a brow no longer above its eye: 0.06 of the height from
+#: 0.15 of the width, 10 of a third of the faces against 1).
 BROW_EYE_DROP = 0.04
 BROW_EYE_DROP_FROM = 0.2
 
