@@ -306,8 +306,9 @@ def _components(
     contours: dict[str, list[np.ndarray]], candidates: dict[str, tuple[np.ndarray, ...]], regions: Regions
 ) -> dict[str, tuple[np.ndarray, frozenset[int]]]:
     """Every component from the used contours (indices into contours[roi]) of each ROI, split
-    point by point at the half-height and centre lines into brows / eyes or nose / mouth
-    (Figures 5.6, 5.7)."""
+    point by point at the division lines (the brow / eye one sloping down at the sides,
+    Regions.brow_eye_line) and the centre line into brows / eyes or nose / mouth (Figures 5.6,
+    5.7)."""
     parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
     for roi, (pts, sizes, starts, used) in candidates.items():
         # The used contours' points, each with the index of its contour; a component's pieces are
@@ -317,8 +318,9 @@ def _components(
         is_used[used] = True
         keep = is_used[owner]
         used_pts, used_owner = pts[keep], owner[keep]
-        for name in ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS:
-            sel = np.flatnonzero(regions.in_component(name, used_pts))
+        names = ROI1_COMPONENTS if roi == "roi1" else ROI2_COMPONENTS
+        for name, mask in regions.component_masks(names, used_pts).items():
+            sel = np.flatnonzero(mask)
             if not len(sel):
                 continue
             who = used_owner[sel]

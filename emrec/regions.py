@@ -109,15 +109,26 @@ class Regions:
         """Boolean mask of the (N, 2) points in the component's zone (Figures 5.6, 5.7): its
         rectangle, but the brow and eye zones divided by brow_eye_line rather than at one row
         (borders included in both, as Rect.contains)."""
-        zone = self.components[name]
-        if name not in ROI1_COMPONENTS:
-            return zone.contains(points)
+        return self.component_masks((name,), points)[name]
+
+    def component_masks(self, names: tuple[str, ...], points: np.ndarray) -> dict[str, np.ndarray]:
+        """in_component of each name, the division line computed once for all of them."""
         p = np.asarray(points).reshape(-1, 2)
-        line = self.brow_eye_line(p[:, 0])
-        inside = (p[:, 0] >= zone.x) & (p[:, 0] <= zone.x1)
-        if name.endswith("brow"):
-            return inside & (p[:, 1] >= zone.y) & (p[:, 1] <= line)
-        return inside & (p[:, 1] >= line) & (p[:, 1] <= zone.y1)
+        line = None
+        masks = {}
+        for name in names:
+            zone = self.components[name]
+            if name not in ROI1_COMPONENTS:
+                masks[name] = zone.contains(p)
+                continue
+            if line is None:
+                line = self.brow_eye_line(p[:, 0])
+            inside = (p[:, 0] >= zone.x) & (p[:, 0] <= zone.x1)
+            if name.endswith("brow"):
+                masks[name] = inside & (p[:, 1] >= zone.y) & (p[:, 1] <= line)
+            else:
+                masks[name] = inside & (p[:, 1] >= line) & (p[:, 1] <= zone.y1)
+        return masks
 
     def with_lines(self, brow_eye_y: float, nose_mouth_y: float) -> "Regions":
         """The same regions with the brow / eye and nose / mouth division lines moved."""
