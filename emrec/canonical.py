@@ -276,8 +276,3 @@ def shape_free_face(face: CanonicalFace, template: np.ndarray) -> CanonicalFace:
     xy = xy.reshape(CANONICAL_SIZE, CANONICAL_SIZE, 2)
     image = cv2.remap(face.image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return CanonicalFace(image, np.array(template, np.float64), face.transform)
-
-
-def shape_free_texture_vector(face: CanonicalFace, template: np.ndarray) -> np.ndarray:
-    """HOG (as texture_vector) of the shape-free face."""
-    return texture_vector(shape_free_face(face, template))

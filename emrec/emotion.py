@@ -29,7 +29,7 @@ from sklearn.svm import LinearSVC
 from .canonical import (
     CanonicalFace,
     gabor_jets,
-    shape_free_texture_vector,
+    shape_free_face,
     shape_template,
     shape_vector,
     texture_vector,
@@ -98,7 +98,7 @@ def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.nd
     if "shape_free_hog" in blocks:
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
-        done["shape_free_hog"] = shape_free_texture_vector(face, template)
+        done["shape_free_hog"] = texture_vector(shape_free_face(face, template))
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
     if "hog" in blocks:

@@ -85,7 +85,8 @@ class Regions:
     roi1, roi2 : the upper and lower half of the face (Figures 5.2, 5.3).
     permitted : {"roi1": zone of brows and eyes, "roi2": zone of nose and mouth} (Figure 5.4).
     components : the permitted zones split at half height and at the vertical centre (Figures 5.6,
-        5.7); the brow zones wider (BROW_X).
+        5.7); the brow zones wider (BROW_X). A brow's and its eye's rectangles meet at the level
+        line brow_eye_y; which of the two a point is in, below it at the sides, is component_masks'.
     wrinkles : {"roi1": (between the brows,), "roi2": (beside the nose, both sides)} (Figure 5.8).
     """
 
@@ -105,14 +106,10 @@ class Regions:
         beyond = np.abs(np.asarray(xs, dtype=np.float64) - self.centre_x) / FACE_WIDTH - BROW_EYE_DROP_FROM
         return self.brow_eye_y + BROW_EYE_DROP * FACE_HEIGHT * np.clip(beyond / (0.5 - BROW_EYE_DROP_FROM), 0.0, 1.0)
 
-    def in_component(self, name: str, points: np.ndarray) -> np.ndarray:
-        """Boolean mask of the (N, 2) points in the component's zone (Figures 5.6, 5.7): its
-        rectangle, but the brow and eye zones divided by brow_eye_line rather than at one row
-        (borders included in both, as Rect.contains)."""
-        return self.component_masks((name,), points)[name]
-
     def component_masks(self, names: tuple[str, ...], points: np.ndarray) -> dict[str, np.ndarray]:
-        """in_component of each name, the division line computed once for all of them."""
+        """{name: boolean mask of the (N, 2) points in that component's zone} (Figures 5.6, 5.7):
+        its rectangle, but the brow and eye zones divided by brow_eye_line rather than at one row
+        (borders included in both, as Rect.contains). The line is computed once for all names."""
         p = np.asarray(points).reshape(-1, 2)
         line = None
         masks = {}

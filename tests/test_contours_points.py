@@ -47,7 +47,7 @@ def test_components_lie_in_their_zones(analysed):
     _, result, _ = analysed
     for name, pts in result.components.items():
         assert len(pts) > COMPONENT_MIN_POINTS, name
-        assert result.regions.in_component(name, pts).all(), name
+        assert result.regions.component_masks((name,), pts)[name].all(), name
 
 
 def test_wrinkles_are_long_contours_in_wrinkle_zones(analysed):
@@ -220,7 +220,7 @@ def test_component_pieces_are_each_used_contours_points_in_the_zone(analysed, mo
         module._components({roi: found}, {roi: (np.vstack(found), sizes, starts, used)}, result.regions)
         for name in names:
             def inside(c):
-                return result.regions.in_component(name, c)
+                return result.regions.component_masks((name,), c)[name]
             expected = [(int(i), found[i][inside(found[i])]) for i in used if inside(found[i]).any()]
             assert [i for i, _ in given[name]] == [i for i, _ in expected], name
             for (_, piece), (_, want) in zip(given[name], expected):

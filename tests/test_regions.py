@@ -48,13 +48,13 @@ def test_brow_eye_line_drops_towards_the_sides_only():
     assert REGIONS.brow_eye_y < line[2] < line[3] == line[4] == REGIONS.brow_eye_y + BROW_EYE_DROP * FACE_HEIGHT
     # A point just below the level line at the outer side is the brow's, in the middle the eye's.
     outer, inner = (40.0, REGIONS.brow_eye_y + 3), (110.0, REGIONS.brow_eye_y + 3)
-    assert REGIONS.in_component("right_brow", np.array([outer])).all()
-    assert not REGIONS.in_component("right_eye", np.array([outer])).any()
-    assert REGIONS.in_component("right_eye", np.array([inner])).all()
-    assert not REGIONS.in_component("right_brow", np.array([inner])).any()
+    assert REGIONS.component_masks(("right_brow",), np.array([outer]))["right_brow"].all()
+    assert not REGIONS.component_masks(("right_eye",), np.array([outer]))["right_eye"].any()
+    assert REGIONS.component_masks(("right_eye",), np.array([inner]))["right_eye"].all()
+    assert not REGIONS.component_masks(("right_brow",), np.array([inner]))["right_brow"].any()
     # Nose and mouth keep their rectangles.
     pts = np.array([[135.0, 190.0], [135.0, 210.0]])
-    assert (REGIONS.in_component("nose", pts) == REGIONS.components["nose"].contains(pts)).all()
+    assert (REGIONS.component_masks(("nose",), pts)["nose"] == REGIONS.components["nose"].contains(pts)).all()
 
 
 def test_wrinkle_zones_lie_between_the_brows_and_beside_the_nose():
