@@ -53,6 +53,20 @@ class EdgeOptions:
         0.089 NME. Blurs 3, 5, 9, 11 erred less against dlib (0.087) but gave 37.85% (3 seeds);
         choosing one pass by a plausibility score 37.6-38.6%; the wrinkle state by a majority
         of the passes 38.94% (3 seeds; the first pass's is kept).
+    tail_blur, tail_share, tail_from : a second Canny over the brows' outer parts (from tail_from
+        of the face width either side of the centre line out to the brow zones' sides, above the
+        brow / eye line), blur tail_blur, its high threshold at the tail_share of that zone's
+        pixels, its edges or'ed into ROI1's (0 = none). A brow's tail fades into the skin: only
+        12% of frl_london's manual outer brow ends had an edge pixel within 3 px at ROI1's own
+        thresholds. The division lines are placed on ROI1's own edges first, so the extra edges
+        move no line (an earlier whole-zone attempt moved them and lost the eyes); where the
+        brows then fail points.roi1_points's checks (a tail joined to a lid crease puts the brow
+        "not above the eye") the pass is redone without them (_tails_kept). Outer brow ends on
+        frl_london 0.198 / 0.155 -> 0.149 / 0.107 of the inter-ocular distance, all 19 points
+        0.1043 -> 0.0980; against dlib's on taiwanese 0.0920 -> 0.0904, failing faces 5 -> 3 of
+        1,222 (docs/points.md, "Seventh session"). Blur 7 / 11 / 15: frl_london 0.0979 / 0.0993 /
+        0.0996, taiwanese (a third) 0.0901 / 0.0892 / 0.0897 against 9's 0.0894, but more
+        failures; shares 0.07-0.2 and tail_from 0.15-0.25 no better on both.
     """
 
     blur: int = 7
@@ -65,6 +79,9 @@ class EdgeOptions:
     edge_share: float = 0.07
     low_ratio: float = 0.36
     min_high: float = 12.0
+    tail_blur: int = 9
+    tail_share: float = 0.12
+    tail_from: float = 0.2
 
 
 @dataclass(frozen=True)
@@ -245,7 +262,7 @@ def _box(piece: np.ndarray) -> tuple[int, int, int, int]:
 
 
 def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions) -> tuple[np.ndarray, frozenset[int]]:
-    """One facial component from the contour pieces clipped to its zone.
+    """One brow or eye from the contour pieces clipped to its zone (nose and mouth: _components).
 
     The thesis takes every point of the zone (5.2.2); a zone also holds what lies beside the
     component: the nose bridge and under-eye folds in the eye zones, hair in the brow zones
@@ -259,10 +276,6 @@ def _component(name: str, parts: list[tuple[int, np.ndarray]], regions: Regions)
         return np.empty((0, 2), dtype=np.int32), frozenset()
     sources = [i for i, _ in parts]
     pieces = [p for _, p in parts]
-    if name in ROI2_COMPONENTS:
-        # Nose and mouth keep the thesis's whole zone: the widest piece of the mouth zone was no
-        # better a mouth on taiwanese (the lower lip of an open mouth is a piece of its own).
-        return np.vstack(pieces), frozenset(sources)
     zone = regions.components[name]
     boxes = [_box(p) for p in pieces]
     inner = [i for i, b in enumerate(boxes) if not _touches_outer(name, b, zone)]
@@ -310,6 +323,7 @@ def _components(
     Regions.brow_eye_line) and the centre line into brows / eyes or nose / mouth (Figures 5.6,
     5.7)."""
     parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
+    whole: dict[str, tuple[np.ndarray, frozenset[int]]] = {}
     for roi, (pts, sizes, starts, used) in candidates.items():
         # The used contours' points, each with the index of its contour; a component's pieces are
         # the runs of its zone's points of one contour, in the contour's order.
@@ -324,9 +338,17 @@ def _components(
             if not len(sel):
                 continue
             who = used_owner[sel]
+            if name in ROI2_COMPONENTS:
+                # Nose and mouth keep the thesis's whole zone, its points in the contours' order: the
+                # widest piece of the mouth zone was no better a mouth on taiwanese (the lower lip
+                # of an open mouth is a piece of its own).
+                whole[name] = (used_pts[sel], frozenset(np.unique(who).tolist()))
+                continue
             cuts = np.flatnonzero(np.diff(who)) + 1
             parts[name].extend(zip(who[np.concatenate(([0], cuts))].tolist(), np.split(used_pts[sel], cuts)))
-    return {name: _component(name, p, regions) for name, p in parts.items()}
+    built = {name: _component(name, p, regions) for name, p in parts.items()}
+    built.update(whole)
+    return built
 
 
 def _shifted(zone: Rect, dy: float) -> Rect:
@@ -357,7 +379,8 @@ def detect_contours(
         come from elsewhere (the landmark backend): one pass of the edges and contours of each
         ROI, no components (ContourResult.components is empty), no lip check and no further ROI2
         passes, which all serve the contour points only. The wrinkle zones are fixed (Figure 5.8),
-        so the wrinkle states are the first pass's of components=True without its fallback.
+        so the wrinkle states are the first pass's of components=True without its fallback and
+        its brow tails.
     Where the ROI2 blur leaves doubtful lips (_check_lips: faint lips fade under it), ROI2 is
     run again with options.fallback_blur_roi2, kept where its lips are not doubtful.
     ROI2 is then run with each of options.roi2_passes (ContourResult.passes), ROI1's results
@@ -365,14 +388,16 @@ def detect_contours(
     """
     if not components:
         return _detect_contours(face_grey, regions, options, False, components=False)
-    result = _detect_contours(face_grey, regions, options, adaptive)
+    result, upper = _detect_contours(face_grey, regions, options, adaptive), None
+    if options.tail_blur:
+        result, upper = _tails_kept(face_grey, regions, options, adaptive, result)
     first = result
     fallback = options.fallback_blur_roi2
     if fallback and fallback != (options.blur_roi2 or options.blur):
-        doubtful, located = _check_lips(result)
+        doubtful, located = _check_lips(result, upper)
         if doubtful:
             again = _detect_contours(face_grey, regions, replace(options, blur_roi2=fallback), adaptive, first)
-            doubtful_again, located_again = _check_lips(again)
+            doubtful_again, located_again = _check_lips(again, upper)
             if not doubtful_again:
                 result, located = again, located_again
         result = replace(result, located=located)
@@ -385,16 +410,66 @@ def detect_contours(
     return result
 
 
-def _check_lips(result: ContourResult):
+def _with_brow_tails(roi1: np.ndarray, edges: np.ndarray, regions: Regions, options: EdgeOptions) -> np.ndarray:
+    """ROI1's edges with the edges of a blurrier, lower-threshold Canny or'ed in over the brows'
+    outer parts (EdgeOptions.tail_blur), above the brow / eye line already placed on ROI1's own
+    edges, then closed again so that a tail links to its brow."""
+    out = edges.copy()
+    h, w = edges.shape
+    margin = options.tail_blur // 2 + 2
+    tail = replace(options, edge_share=options.tail_share)
+    for name in ("right_brow", "left_brow"):
+        z = regions.components[name]
+        if name == "right_brow":
+            x0, x1 = z.x, regions.centre_x - options.tail_from * FACE_WIDTH
+        else:
+            x0, x1 = regions.centre_x + options.tail_from * FACE_WIDTH, z.x1
+        xs = np.arange(int(np.ceil(x0)), int(np.floor(x1)) + 1)
+        line = regions.brow_eye_line(xs)
+        y0, y1 = int(np.ceil(z.y)), min(int(np.floor(line.max())), h - 1)
+        # The blur and Canny run on the zone and a margin only (a fifth of ROI1).
+        cx0, cy0 = max(xs[0] - margin, 0), max(y0 - margin, 0)
+        crop = roi1[cy0 : min(y1 + margin, h - 1) + 1, cx0 : min(xs[-1] + margin, w - 1) + 1]
+        src = cv2.GaussianBlur(crop, (options.tail_blur, options.tail_blur), 0)
+        zone = Rect(xs[0] - cx0, y0 - cy0, xs[-1] - xs[0], y1 - y0)
+        e = cv2.Canny(src, *_thresholds(src, tail, zone))
+        sub = e[y0 - cy0 : y1 - cy0 + 1, xs[0] - cx0 : xs[-1] - cx0 + 1]
+        above = np.arange(y0, y1 + 1)[:, None] <= line[None, :]  # above the sloped line only
+        target = out[y0 : y1 + 1, xs[0] : xs[-1] + 1]
+        target[above & (sub > 0)] = 255
+    if options.closing > 1:
+        kernel = cv2.getStructuringElement(cv2.MORPH_RECT, (options.closing, options.closing))
+        out = cv2.morphologyEx(out, cv2.MORPH_CLOSE, kernel)
+    return out
+
+
+def _tails_kept(face_grey: np.ndarray, regions: Regions, options: EdgeOptions, adaptive: bool, result: ContourResult):
+    """(result, ROI1 points): the result with the brow tails (EdgeOptions.tail_blur) where its brow
+    and eye points pass points.roi1_points's checks, else the pass redone without them and None
+    (a tail that joins a lid crease or the eye makes the brow "not above the eye")."""
+    from .points import roi1_points  # points builds on this module
+
+    try:
+        return result, roi1_points(result.components)
+    except StepError:
+        return _detect_contours(face_grey, regions, replace(options, tail_blur=0), adaptive), None
+
+
+def _check_lips(result: ContourResult, upper: dict[str, np.ndarray] | None = None):
     """(doubtful, points): doubtful where the lips are narrower than a mouth, or there is no nose
     above the upper lip (the upper lip counted among the nose, section 6.2.3), or the feature
-    points fail (points.contour_points); points where they were located and didn't fail, else None."""
-    from .points import contour_points  # points builds on this module
+    points fail (points.contour_points); points where they were located and didn't fail, else None.
+    upper : the ROI1 points where they are located already (points.roi1_points)."""
+    from .points import FeaturePoints, POINT_IDS, contour_points, roi2_points
 
     if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:
         return True, None
     try:
-        p = contour_points(result)
+        if upper is None:
+            p = contour_points(result)
+        else:
+            found = {**upper, **roi2_points(result.components)}
+            p = FeaturePoints.from_array(np.array([found[pid] for pid in POINT_IDS]))
     except StepError:
         return True, None
     return bool(p["9.15"][1] >= p["8.1"][1]), p
@@ -424,6 +499,8 @@ def _detect_contours(
         # line, and where a brow was missing the first pass went back to the fixed one (below).
         regions = adapt_regions(np.vstack([edges["roi1"], edges["roi2"]]), regions,
                                 None if first is None else first.regions.brow_eye_y)
+    if first is None and options.tail_blur and components:
+        edges["roi1"] = _with_brow_tails(rois["roi1"][0], edges["roi1"], regions, options)
     contours, permitted, wrinkle_contours, wrinkles = {}, {}, {}, {}
     candidates: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
     for roi, (pixels, offset) in rois.items():

@@ -75,6 +75,15 @@ def _horizontal_extremes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 #: taiwanese failures 13 -> 11, accuracy by distances 36.95% -> 37.13% (3 seeds), ROI1 AU
 #: 29.8% -> 29.7%; frl_london NME of the four lids 0.090 -> 0.082 (all points 0.1103 -> 0.1091).
 EYE_OPENING = 0.25
+#: The lower lid lies nearer the corner line than the upper: 0.12 eye widths (95th percentile
+#: 0.16, 99th 0.17) on frl_london's manual points, against 0.26 for the upper lid; so the lower
+#: lid is searched within LOWER_LID_OPENING, the upper within EYE_OPENING. Beyond 0.18 lie the
+#: under-eye fold and shadow (section 6.2.3's error on 3.3): the lower lids were ~0.04
+#: inter-ocular distances low on both frl_london and taiwanese (against dlib's). frl_london
+#: NME of 3.3 / 3.4 0.085 / 0.078 -> 0.072 / 0.068, all points 0.1051 -> 0.1039; taiwanese
+#: against dlib's 0.094 / 0.092 -> 0.082 / 0.080, all 0.0924 -> 0.0912 (0.12: taiwanese 0.0909
+#: but frl_london 0.1050; 0.15: 0.0910 and 0.1042; 0.2: within 0.0001 of 0.18).
+LOWER_LID_OPENING = 0.18
 #: How far from the lip line a mouth corner may lie, face pixels (10 gave the smaller corner error
 #: on frl_london's manual points than 14, taiwanese accuracy unchanged): smile folds run beyond the corners
 #: at other heights (section 6.2.3, "the left wrinkle ... stretches to the sides of the mouth").
@@ -158,13 +167,13 @@ def contour_points(result: ContourResult) -> FeaturePoints:
         others = result.passes
     else:
         try:
-            upper = _upper_points(first.components)
+            upper = roi1_points(first.components)
         except StepError:
             return _points(first)  # ROI1 fails in every pass: raises the first pass's whole error
         found, others = [], (first, *result.passes)
     for r in others:
         try:
-            lower = _lower_points(r.components)
+            lower = roi2_points(r.components)
         except StepError:
             continue
         found.append(np.array([lower[pid] for pid in LOWER_POINT_IDS], dtype=np.float64))
@@ -190,13 +199,15 @@ def _feature_points(p: dict[str, np.ndarray]) -> FeaturePoints:
     return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
 
 
-def _upper_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The brow and eye points; StepError where a component is missing or they are implausible."""
+def roi1_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The brow and eye points {point id: (x, y)} of a contour result's components; StepError
+    where a component is missing or they are implausible."""
     return _checked(c, ROI1_COMPONENTS, _locate_upper, _upper_problems)
 
 
-def _lower_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """The mouth and nose points; StepError where a component is missing or they are implausible."""
+def roi2_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The mouth and nose points {point id: (x, y)}; StepError where a component is missing or
+    they are implausible."""
     return _checked(c, ROI2_COMPONENTS, _locate_lower, lambda _, p: _lower_problems(p))
 
 
@@ -240,7 +251,8 @@ def _locate_upper(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         else:
             p[outer], p[inner] = left, right
         p[top] = middle_extreme(lids, mid, upper=True)
-        p[bottom] = middle_extreme(lids, mid, upper=False)
+        lower = _near_line(lids, (p[inner][1] + p[outer][1]) / 2, LOWER_LID_OPENING * abs(p[inner][0] - p[outer][0]))
+        p[bottom] = middle_extreme(lower, mid, upper=False)
     return p
 
 

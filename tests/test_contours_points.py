@@ -167,6 +167,66 @@ def test_nose_bottom_is_where_the_wings_end_not_the_philtrum_below():
     assert abs(x - 135) <= 6 and y == 188
 
 
+def test_the_lower_lid_is_the_lid_not_the_fold_below_it():
+    # An eye 40 px wide (lids 6 px either side of the corner line, row 100) with an under-eye fold
+    # 3 px below the lower lid (0.225 widths from the line, within the upper lid's reach): 3.3 / 3.4
+    # is on the lid (points.LOWER_LID_OPENING), 3.1 / 3.2 on the upper lid.
+    from emrec.points import EYE_OPENING, LOWER_LID_OPENING, _locate_upper
+
+    xs = np.arange(40, 81)
+    half = 6 * (1 - ((xs - 60) / 20.0) ** 2)
+    fold = np.column_stack([np.arange(50, 71), np.full(21, 100 + 6 + 3)])
+    eye = np.vstack([np.column_stack([xs, 100 - half]), np.column_stack([xs, 100 + half])]).round().astype(np.int32)
+    assert 6 / 40 <= LOWER_LID_OPENING < 9 / 40 <= EYE_OPENING
+    brow = np.column_stack([np.arange(35, 86), np.full(51, 70)]).astype(np.int32)
+    c = {"right_brow": brow, "left_brow": brow + [120, 0], "right_eye": np.vstack([eye, fold]).astype(np.int32),
+         "left_eye": eye + [120, 0]}
+    p = _locate_upper(c)
+    assert p["3.4"][1] == 106 and p["3.3"][1] == 106  # the right eye's fold is not its lower lid
+    assert p["3.2"][1] == 94 and p["3.1"][1] == 94
+
+
+def test_brow_tails_add_edges_only_over_the_brows_outer_parts(analysed):
+    """The second, blurrier Canny (EdgeOptions.tail_blur) only adds edges, and only above the
+    brow / eye line beyond tail_from of the width from the centre (the closing may link them one
+    pixel further); ROI2 and the division lines are those without it."""
+    from emrec.contours import EdgeOptions
+
+    face, result, _ = analysed
+    options = EdgeOptions()
+    assert options.tail_blur > 0
+    plain = detect_contours(face.grey, options=EdgeOptions(tail_blur=0))
+    if result.regions.brow_eye_y != plain.regions.brow_eye_y:
+        pytest.skip("the tails were redone without (the brows failed with them)")
+    with_tails, without = result.edges["roi1"] > 0, plain.edges["roi1"] > 0
+    assert not (without & ~with_tails).any()
+    added = np.argwhere(with_tails & ~without)
+    assert len(added), "no tail edges on this face"
+    ys, xs = added[:, 0], added[:, 1]
+    assert (np.abs(xs - result.regions.centre_x) >= options.tail_from * FACE_WIDTH - 1).all()
+    assert (ys <= result.regions.brow_eye_line(xs) + 1).all()
+    np.testing.assert_array_equal(result.edges["roi2"], plain.edges["roi2"])
+
+
+def test_brows_failing_with_their_tails_are_redone_without():
+    # A result whose brows are missing fails points.roi1_points: _tails_kept redoes the pass
+    # without the tails and gives no ROI1 points; a result whose points pass is kept with them.
+    from dataclasses import replace
+    from emrec.contours import EdgeOptions, _detect_contours, _tails_kept
+
+    face = acquire_face(read_image(FIXTURES[0]))
+    options = EdgeOptions()
+    tails = _detect_contours(face.grey, REGIONS, options, True)
+    kept, upper = _tails_kept(face.grey, REGIONS, options, True, tails)
+    assert kept is tails and set(upper) == set(POINT_IDS[:14])
+    broken = replace(tails, components={**tails.components, "right_brow": np.empty((0, 2), np.int32)})
+    redone, upper = _tails_kept(face.grey, REGIONS, options, True, broken)
+    assert upper is None
+    plain = _detect_contours(face.grey, REGIONS, replace(options, tail_blur=0), True)
+    np.testing.assert_array_equal(redone.edges["roi1"], plain.edges["roi1"])
+    assert not np.array_equal(redone.edges["roi1"], tails.edges["roi1"])
+
+
 def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
     from emrec.contours import EdgeOptions, _check_lips
 
@@ -205,38 +265,45 @@ def test_roi2_points_are_the_median_of_the_passes(analysed):
 
 
 def test_component_pieces_are_each_used_contours_points_in_the_zone(analysed, monkeypatch):
-    """The pieces a component is built from (found for all points of the ROI at once) are, per
-    used contour, the contour's points inside the component's zone, in the contour's order."""
+    """The pieces a brow or eye is built from (found for all points of the ROI at once) are, per
+    used contour, the contour's points inside the component's zone, in the contour's order; the
+    nose and mouth are those pieces' points together, from those contours."""
     from emrec import contours as module
 
     face, result, _ = analysed
     given = {}
-    monkeypatch.setattr(module, "_component", lambda name, parts, regions: given.update({name: parts}))
+    monkeypatch.setattr(module, "_component", lambda name, parts, regions: given.update({name: parts}) if parts else None)
     for roi, names in (("roi1", ("right_brow", "left_brow", "right_eye", "left_eye")), ("roi2", ("nose", "mouth"))):
         found = result.contours[roi]
         sizes = np.array([len(c) for c in found])
         starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
         used = np.flatnonzero(sizes > COMPONENT_MIN_POINTS)[::2]  # any subset of the contours
-        module._components({roi: found}, {roi: (np.vstack(found), sizes, starts, used)}, result.regions)
+        built = module._components({roi: found}, {roi: (np.vstack(found), sizes, starts, used)}, result.regions)
         for name in names:
             def inside(c):
                 return result.regions.component_masks((name,), c)[name]
             expected = [(int(i), found[i][inside(found[i])]) for i in used if inside(found[i]).any()]
-            assert [i for i, _ in given[name]] == [i for i, _ in expected], name
-            for (_, piece), (_, want) in zip(given[name], expected):
+            if roi == "roi2":
+                assert expected, name
+                np.testing.assert_array_equal(built[name][0], np.vstack([p for _, p in expected]))
+                assert built[name][1] == frozenset(i for i, _ in expected)
+                continue
+            assert [i for i, _ in given.get(name, [])] == [i for i, _ in expected], name
+            for (_, piece), (_, want) in zip(given.get(name, []), expected):
                 np.testing.assert_array_equal(piece, want)
     assert any(given[name] for name in given)
 
 
 def test_wrinkles_only_is_the_first_pass_without_the_lip_fallback(analysed):
     """components=False (the landmark backend's contour step) stops at the wrinkles: the same
-    edges, contours and wrinkle states as the first pass without the lip fallback, no components
+    edges, contours and wrinkle states as the first pass without the lip fallback and the brow
+    tails, no components
     and no further passes."""
     from emrec.contours import EdgeOptions
 
     face, _, _ = analysed
     only = detect_contours(face.grey, components=False)
-    full = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0, roi2_passes=()), adaptive=False)
+    full = detect_contours(face.grey, options=EdgeOptions(fallback_blur_roi2=0, roi2_passes=(), tail_blur=0), adaptive=False)
     assert only.wrinkles == full.wrinkles
     assert only.components == {} and only.passes == () and only.located is None
     for roi in ("roi1", "roi2"):
