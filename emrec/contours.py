@@ -129,9 +129,10 @@ def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tup
     dx = cv2.Sobel(src, cv2.CV_16S, 1, 0, ksize=3)
     dy = cv2.Sobel(src, cv2.CV_16S, 0, 1, ksize=3)
     mag = (np.abs(dx) + np.abs(dy)).ravel()  # at most 2 x 1020: int16 holds it
-    counts = np.cumsum(np.bincount(mag)[::-1])[::-1]  # counts[t]: pixels of magnitude >= t
-    above = np.flatnonzero(counts > options.edge_share * mag.size)
-    high = max(float(above[-1]) if len(above) else 0.0, options.min_high)
+    # The largest t with more than edge_share of the pixels at magnitude >= t: the k-th largest
+    # magnitude, k = floor(edge_share * n) + 1 (a partial sort, a third of a histogram's time).
+    k = int(options.edge_share * mag.size) + 1
+    high = max(float(np.partition(mag, mag.size - k)[mag.size - k]) if k <= mag.size else 0.0, options.min_high)
     # Only ever lower the fixed thresholds: a face of ordinary contrast keeps the numbers the
     # thesis's experiments chose (raising them on high-contrast faces lost taiwanese accuracy).
     if high >= options.high:
