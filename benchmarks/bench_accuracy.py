@@ -109,7 +109,7 @@ def london(model_path: Path) -> dict | None:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--seeds", type=int, default=10, help="random person splits (0: frl_london only)")
     ap.add_argument("--lopo", action="store_true", help="also leave-one-person-out (landmarks only unless --points says)")
     ap.add_argument("--points", nargs="+", default=["contour", "landmarks"], choices=list(ALIGN))
     ap.add_argument("--json", help="also write the figures to this file")
@@ -118,7 +118,11 @@ def main() -> int:
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     out: dict = {}
     root = SHARED / "taiwanese"
-    if root.exists():
+    if args.seeds < 0:
+        ap.error("--seeds must be 0 or more")
+    if args.seeds == 0:
+        print("taiwanese: skipped (--seeds 0)")
+    elif root.exists():
         ds = load_dataset(root)
         for points in args.points:
             rec = Recognizer(model=None, points=points, align=ALIGN[points])
