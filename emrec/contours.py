@@ -461,7 +461,7 @@ def _check_lips(result: ContourResult, upper: dict[str, np.ndarray] | None = Non
     above the upper lip (the upper lip counted among the nose, section 6.2.3), or the feature
     points fail (points.contour_points); points where they were located and didn't fail, else None.
     upper : the ROI1 points where they are located already (points.roi1_points)."""
-    from .points import FeaturePoints, POINT_IDS, contour_points, roi2_points
+    from .points import FeaturePoints, contour_points, roi2_points
 
     if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:
         return True, None
@@ -469,8 +469,7 @@ def _check_lips(result: ContourResult, upper: dict[str, np.ndarray] | None = Non
         if upper is None:
             p = contour_points(result)
         else:
-            found = {**upper, **roi2_points(result.components)}
-            p = FeaturePoints.from_array(np.array([found[pid] for pid in POINT_IDS]))
+            p = FeaturePoints.from_located({**upper, **roi2_points(result.components)})
     except StepError:
         return True, None
     return bool(p["9.15"][1] >= p["8.1"][1]), p

@@ -42,6 +42,11 @@ class FeaturePoints:
         return np.array([self.coords[i] for i in POINT_IDS], dtype=np.float64)
 
     @classmethod
+    def from_located(cls, located: dict[str, np.ndarray]) -> "FeaturePoints":
+        """FeaturePoints of {point id: (x, y) array} (all 19 ids), in POINT_IDS order."""
+        return cls({pid: (float(located[pid][0]), float(located[pid][1])) for pid in POINT_IDS})
+
+    @classmethod
     def from_array(cls, array: np.ndarray) -> "FeaturePoints":
         a = np.asarray(array, dtype=np.float64).reshape(len(POINT_IDS), 2)
         return cls({pid: (float(x), float(y)) for pid, (x, y) in zip(POINT_IDS, a)})
@@ -113,26 +118,33 @@ def _converging_extremes(points: np.ndarray, x_middle: float, min_spread: float,
     xs = points[:, 0].astype(int)
     x0 = xs.min()
     cols = xs - x0
+    # Each column's top and bottom row: the points sorted by column, then row.
+    order = np.lexsort((points[:, 1], cols))
+    by_col, rows = cols[order], points[order, 1]
+    starts = np.ones(len(by_col), dtype=bool)
+    np.not_equal(by_col[1:], by_col[:-1], out=starts[1:])
+    first = np.flatnonzero(starts)
     top = np.full(cols.max() + 1, np.inf)
     bottom = np.full(cols.max() + 1, -np.inf)
-    np.minimum.at(top, cols, points[:, 1])
-    np.maximum.at(bottom, cols, points[:, 1])
+    top[by_col[first]] = rows[first]
+    bottom[by_col[first]] = rows[np.concatenate((first[1:] - 1, [len(rows) - 1]))]
     wide = (bottom - top) >= min_spread
-    start = int(np.clip(round(x_middle) - x0, 0, len(wide) - 1))
+    start = int(min(max(round(x_middle) - x0, 0), len(wide) - 1))
     ends = []
-    for step in (-1, 1):
-        last, gap, i = start, 0, start
-        while 0 <= i < len(wide) and gap <= max_gap:
-            if wide[i]:
-                last, gap = i, 0
-            else:
-                gap += 1
-            i += step
-        ends.append(last)
+    for sign, run in ((-1, wide[start::-1]), (1, wide[start:])):
+        # The last wide column before the first max_gap + 1 narrow ones in a row, walking out
+        # from the middle; the middle itself where no column is wide before such a run.
+        at = np.flatnonzero(run)
+        if not len(at) or at[0] > max_gap:
+            last = 0
+        else:
+            breaks = np.flatnonzero(at[1:] - at[:-1] > max_gap + 1)
+            last = int(at[breaks[0]] if len(breaks) else at[-1])
+        ends.append(start + sign * last)
     out = []
     for c in ends:
         ys = points[cols == c, 1]
-        out.append(np.array([float(c + x0), float(ys.mean()) if len(ys) else float(points[:, 1].mean())]))
+        out.append(np.array([float(c + x0), float(ys.sum() / len(ys)) if len(ys) else float(points[:, 1].mean())]))
     return out[0], out[1]
 
 
@@ -179,7 +191,7 @@ def contour_points(result: ContourResult) -> FeaturePoints:
         found.append(np.array([lower[pid] for pid in LOWER_POINT_IDS], dtype=np.float64))
     if not found:
         return _points(first)  # raises the first pass's error
-    return _feature_points({**upper, **dict(zip(LOWER_POINT_IDS, np.median(np.stack(found), axis=0)))})
+    return FeaturePoints.from_located({**upper, **dict(zip(LOWER_POINT_IDS, np.median(np.stack(found), axis=0)))})
 
 
 #: The points of ROI2 (nose and mouth), the ones the further ROI2 passes vary.
@@ -191,12 +203,7 @@ def _points(result: ContourResult) -> FeaturePoints:
     p = _checked(result.components, tuple(result.components),
                  lambda c: {**_locate_upper(c), **_locate_lower(c)},
                  lambda c, p: _upper_problems(c, p) + _lower_problems(p))
-    return _feature_points(p)
-
-
-def _feature_points(p: dict[str, np.ndarray]) -> FeaturePoints:
-    """FeaturePoints of located {point id: (x, y) array}, in POINT_IDS order."""
-    return FeaturePoints({pid: (float(p[pid][0]), float(p[pid][1])) for pid in POINT_IDS})
+    return FeaturePoints.from_located(p)
 
 
 def roi1_points(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
