@@ -426,8 +426,12 @@ def _with_brow_tails(roi1: np.ndarray, edges: np.ndarray, regions: Regions, opti
         else:
             x0, x1 = regions.centre_x + options.tail_from * FACE_WIDTH, z.x1
         xs = np.arange(int(np.ceil(x0)), int(np.floor(x1)) + 1)
+        if len(xs) < 2:
+            continue  # tail_from reaches past the brow zone: no outer part
         line = regions.brow_eye_line(xs)
         y0, y1 = int(np.ceil(z.y)), min(int(np.floor(line.max())), h - 1)
+        if y1 <= y0:
+            continue
         # The blur and Canny run on the zone and a margin only (a fifth of ROI1).
         cx0, cy0 = max(xs[0] - margin, 0), max(y0 - margin, 0)
         crop = roi1[cy0 : min(y1 + margin, h - 1) + 1, cx0 : min(xs[-1] + margin, w - 1) + 1]
@@ -552,7 +556,8 @@ def _detect_contours(
     ):
         # A brow missing above the adapted line: where brows and eyes nearly touch (lowered
         # brows) the clearest gap is the forehead's above the brows, which puts them among the
-        # eyes. The thesis's half-zone line (Figure 5.5) is then used for this face.
+        # eyes. The thesis's half-zone line (Figure 5.5) is then used for this face (the brow tails
+        # stay those found above the adapted line).
         regions = regions.with_lines(fixed.brow_eye_y, regions.nose_mouth_y)
         built = _components(contours, candidates, regions)
     merged = {name: pts for name, (pts, _) in built.items()}

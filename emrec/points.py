@@ -72,9 +72,11 @@ def _horizontal_extremes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.array([xs.min(), left[:, 1].mean()]), np.array([xs.max(), right[:, 1].mean()])
 
 
-#: How far above and below the corner line an eyelid may lie, in eye widths. Each lid lies ~0.2
-#: widths from the corner line on frl_london's manual points (a wide-open eye ~0.3); further away
-#: is the brow's underside or an under-eye fold (the thesis's error on point 3.3, 6.2.3).
+#: How far above and below the corner line the eye's points count as its lids, in eye widths (the
+#: corners and the upper lid are found among them; the lower lid within LOWER_LID_OPENING). On
+#: frl_london's manual points the upper lid lies ~0.26 widths from the corner line, the lower
+#: ~0.12; further away is the brow's underside or an under-eye fold (the thesis's error on point
+#: 3.3, 6.2.3).
 #: 0.25 rather than 0.35: the lower lids were ~8 px low (on the fold) and the upper ~4 px high;
 #: a lowered brow's underside no longer counts as the upper lid ("brow not above the eye"):
 #: taiwanese failures 13 -> 11, accuracy by distances 36.95% -> 37.13% (3 seeds), ROI1 AU
@@ -258,6 +260,7 @@ def _locate_upper(c: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         else:
             p[outer], p[inner] = left, right
         p[top] = middle_extreme(lids, mid, upper=True)
+        # The lower lid lies nearer the (refined) corners' line than the upper: LOWER_LID_OPENING.
         lower = _near_line(lids, (p[inner][1] + p[outer][1]) / 2, LOWER_LID_OPENING * abs(p[inner][0] - p[outer][0]))
         p[bottom] = middle_extreme(lower, mid, upper=False)
     return p
