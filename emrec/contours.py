@@ -4,6 +4,7 @@ contours (Algorithm 3), facial components and wrinkles."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
@@ -14,6 +15,9 @@ from .constants import (
 )
 from .errors import StepError
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect, Regions
+
+if TYPE_CHECKING:  # points builds on this module: imported for the annotation only
+    from .points import FeaturePoints
 
 
 @dataclass(frozen=True)
@@ -113,7 +117,7 @@ class ContourResult:
     regions: Regions
     sources: dict[str, frozenset[int]] = field(default_factory=dict)
     passes: tuple[ContourResult, ...] = ()
-    located: object | None = field(default=None, compare=False, repr=False)
+    located: FeaturePoints | None = field(default=None, compare=False, repr=False)
 
 
 def _thresholds(src: np.ndarray, options: EdgeOptions, zone: Rect | None) -> tuple[float, float]:
