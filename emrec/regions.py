@@ -25,7 +25,8 @@ ROI2_X = (0.20, 0.80)
 #: have to lie mostly inside the permitted zone (Algorithm 3), and pieces reaching the brow zone's
 #: side are still dropped (contours._touches_outer), so the outline and the temples' hair stay out.
 #: Outer brow ends against dlib's on taiwanese 0.150 / 0.105 -> 0.112 / 0.088 of the inter-ocular
-#: distance; frl_london's manual ones unchanged (0.205 / 0.168: there the faint tails give no edge).
+#: distance; frl_london's manual ones unchanged (0.205 / 0.168: there the faint tails give no edge
+#: at ROI1's thresholds; contours.EdgeOptions.tail_blur, a second Canny, finds more of them).
 BROW_X = (0.07, 0.93)
 #: The brow / eye division line drops towards the sides: from BROW_EYE_DROP_FROM of the face width
 #: either side of the centre line (about the eyes' middles) down to BROW_EYE_DROP of the face height
