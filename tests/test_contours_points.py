@@ -227,6 +227,49 @@ def test_brows_failing_with_their_tails_are_redone_without():
     assert not np.array_equal(redone.edges["roi1"], tails.edges["roi1"])
 
 
+def test_adaptive_threshold_is_the_share_of_pixels_above_it():
+    # contours._thresholds' high threshold, by its definition: the largest t with more than
+    # edge_share of the zone's pixels at a gradient magnitude (3x3 Sobel, L1) of t or more.
+    from emrec.contours import EdgeOptions, _thresholds
+
+    rng = np.random.default_rng(0)
+    for share in (0.02, 0.07, 0.3):
+        options = EdgeOptions(edge_share=share, min_high=0.0, high=10_000)
+        img = cv2.GaussianBlur(rng.integers(0, 256, (60, 80), dtype=np.uint8), (5, 5), 0)
+        low, high = _thresholds(img, options, None)
+        mag = (np.abs(cv2.Sobel(img, cv2.CV_16S, 1, 0, ksize=3)) + np.abs(cv2.Sobel(img, cv2.CV_16S, 0, 1, ksize=3))).ravel()
+        assert np.count_nonzero(mag >= high) > share * mag.size
+        assert np.count_nonzero(mag >= high + 1) <= share * mag.size
+        assert low == pytest.approx(options.low_ratio * high)
+
+
+def test_converging_corners_walk_out_over_short_gaps_only():
+    # points._converging_extremes against its definition, a walk out from the middle column that
+    # passes up to max_gap narrow columns in a row: random columns, wide or narrow.
+    from emrec.points import _converging_extremes
+
+    rng = np.random.default_rng(1)
+    for _ in range(200):
+        n, max_gap = int(rng.integers(5, 60)), int(rng.integers(0, 4))
+        wide = rng.random(n) < rng.uniform(0.3, 0.95)
+        cols = [(x, 100 + s) for x in range(n) for s in ((-4, 4) if wide[x] else (0,))]
+        pts = np.array([(x + 10, y) for x, y in cols], dtype=np.int32)
+        middle = float(rng.integers(0, n)) + 10
+        ends = []
+        for step in (-1, 1):  # the walk, column by column
+            start = int(middle) - 10
+            last, gap, i = start, 0, start
+            while 0 <= i < n and gap <= max_gap:
+                if wide[i]:
+                    last, gap = i, 0
+                else:
+                    gap += 1
+                i += step
+            ends.append(last + 10)
+        left, right = _converging_extremes(pts, middle, 8, max_gap)
+        assert (left[0], right[0]) == tuple(ends)
+
+
 def test_doubtful_lips_get_a_second_roi2_pass_with_the_lighter_blur():
     from emrec.contours import EdgeOptions, _check_lips
 
