@@ -66,11 +66,12 @@ class EdgeOptions:
         move no line (an earlier whole-zone attempt moved them and lost the eyes); where the
         brows then fail points.roi1_points's checks (a tail joined to a lid crease puts the brow
         "not above the eye") the pass is redone without them (_tails_kept). Outer brow ends on
-        frl_london 0.198 / 0.155 -> 0.149 / 0.107 of the inter-ocular distance, all 19 points
-        0.1043 -> 0.0980; against dlib's on taiwanese 0.0920 -> 0.0904, failing faces 5 -> 3 of
-        1,222 (docs/points.md, "Seventh session"). Blur 7 / 11 / 15: frl_london 0.0979 / 0.0993 /
-        0.0996, taiwanese (a third) 0.0901 / 0.0892 / 0.0897 against 9's 0.0894, but more
-        failures; shares 0.07-0.2 and tail_from 0.15-0.25 no better on both.
+        the 97 frl_london faces measured either way 0.198 / 0.155 -> 0.149 / 0.107 of the
+        inter-ocular distance, all 19 points 0.1043 -> 0.0980; against dlib's on taiwanese
+        0.0920 -> 0.0904, failing faces 5 -> 3 of 1,222 (docs/points.md, "Seventh session").
+        Blur 7 / 11 / 15: frl_london 0.0979 / 0.0993 / 0.0996, taiwanese (a third) 0.0901 /
+        0.0892 / 0.0897 against 9's 0.0894 (11 and over: more failures); shares 0.07-0.2 and
+        tail_from 0.15-0.25 no better on both.
     """
 
     blur: int = 7
