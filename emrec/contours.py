@@ -328,7 +328,7 @@ def _components(
     point by point at the division lines (the brow / eye one sloping down at the sides,
     Regions.brow_eye_line) and the centre line into brows / eyes or nose / mouth (Figures 5.6,
     5.7)."""
-    parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in regions.components}
+    parts: dict[str, list[tuple[int, np.ndarray]]] = {name: [] for name in ROI1_COMPONENTS}
     whole: dict[str, tuple[np.ndarray, frozenset[int]]] = {}
     for roi, (pts, sizes, starts, used) in candidates.items():
         # The used contours' points, each with the index of its contour; a component's pieces are
@@ -352,9 +352,9 @@ def _components(
                 continue
             cuts = np.flatnonzero(np.diff(who)) + 1
             parts[name].extend(zip(who[np.concatenate(([0], cuts))].tolist(), np.split(used_pts[sel], cuts)))
-    built = {name: _component(name, p, regions) for name, p in parts.items()}
-    built.update(whole)
-    return built
+    empty = (np.empty((0, 2), dtype=np.int32), frozenset())
+    return {name: _component(name, parts[name], regions) if name in parts else whole.get(name, empty)
+            for name in regions.components}
 
 
 def _shifted(zone: Rect, dy: float) -> Rect:
@@ -469,16 +469,15 @@ def _check_lips(result: ContourResult, upper: dict[str, np.ndarray] | None = Non
     """(doubtful, points): doubtful where the lips are narrower than a mouth, or there is no nose
     above the upper lip (the upper lip counted among the nose, section 6.2.3), or the feature
     points fail (points.contour_points); points where they were located and didn't fail, else None.
-    upper : the ROI1 points where they are located already (points.roi1_points)."""
-    from .points import FeaturePoints, contour_points, roi2_points
+    upper : the ROI1 points where they are located already (points.roi1_points); else they are
+        located here."""
+    from .points import FeaturePoints, roi1_points, roi2_points  # points builds on this module
 
     if _lip_band_width(result.components["mouth"]) < MIN_LIP_WIDTH * FACE_WIDTH:
         return True, None
     try:
-        if upper is None:
-            p = contour_points(result)
-        else:
-            p = FeaturePoints.from_located({**upper, **roi2_points(result.components)})
+        upper = roi1_points(result.components) if upper is None else upper
+        p = FeaturePoints.from_located({**upper, **roi2_points(result.components)})
     except StepError:
         return True, None
     return bool(p["9.15"][1] >= p["8.1"][1]), p
