@@ -32,7 +32,7 @@ def _recognizer(args) -> Recognizer:
 
 
 def cmd_recognize(args) -> int:
-    rec = _recognizer(args)
+    rec = _recognizer(args).warm_up()  # each line's time is the image's, the first one's too
     images = args.images or [str(sample_image_path())]
     failed = 0
     # The default line is the closest face's (Algorithm 2): the other faces are only recognised
@@ -46,9 +46,9 @@ def cmd_recognize(args) -> int:
             if args.steps:  # the steps reached still show where it went wrong
                 from .steps import write_steps
 
-                images, _ = rec.step_images(path)
-                if images:
-                    write_steps(images, args.steps, Path(path).stem)
+                reached, _ = rec.step_images(path)
+                if reached:
+                    write_steps(reached, args.steps, Path(path).stem)
             if args.json:
                 print(json.dumps({"source": path, "error": exc.to_dict()}))
             else:

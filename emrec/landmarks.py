@@ -31,7 +31,12 @@ MPEG4_FROM_IBUG: dict[str, tuple[int, ...]] = {
     "8.4": (48,), "8.1": (51,), "8.3": (54,), "8.2": (57,),  # mouth: right corner, upper lip top, left corner, lower lip bottom
 }
 
-_local = threading.local()
+#: The one shape predictor of the process (~65 MB, ~0.4 s to load) and the lock its calls take:
+#: dlib objects may be used from any thread but not from two at once (its maintainer, dlib issues
+#: 340 and 998). One per thread instead cost a web server a load and a copy for each of its pool's
+#: threads; a call takes ~1 ms, so the lock costs threads little.
+_shared: dict = {}
+_lock = threading.Lock()
 
 #: The 68-point model file inside the face-recognition-models package.
 PREDICTOR_FILE = "shape_predictor_68_face_landmarks.dat"
@@ -53,20 +58,23 @@ def predictor_path() -> Path:
 
 
 def _predictor():
-    """dlib's shape predictor, loaded once per thread (dlib objects are not shared between threads)."""
-    predictor = getattr(_local, "predictor", None)
-    if predictor is None:
+    """dlib's shape predictor, loaded on first use; call it holding _lock."""
+    if "predictor" not in _shared:
         import dlib
 
-        predictor = _local.predictor = dlib.shape_predictor(str(predictor_path()))
-    return predictor
+        with _lock:
+            if "predictor" not in _shared:
+                _shared["predictor"] = dlib.shape_predictor(str(predictor_path()))
+    return _shared["predictor"]
 
 
 def detect_landmarks(grey: np.ndarray, box: Box) -> np.ndarray:
     """The 68 iBUG landmarks, (68, 2) float input pixels, of the face in `box` of a grey image."""
     import dlib
 
-    shape = _predictor()(np.ascontiguousarray(grey), dlib.rectangle(box.x, box.y, box.x + box.w, box.y + box.h))
+    predictor, grey = _predictor(), np.ascontiguousarray(grey)
+    with _lock:
+        shape = predictor(grey, dlib.rectangle(box.x, box.y, box.x + box.w, box.y + box.h))
     return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
 
 

@@ -288,6 +288,20 @@ class Recognizer:
         self.edges = edges
         self.adaptive_lines = adaptive_lines
 
+    def warm_up(self) -> "Recognizer":
+        """Load now what the first image would load (dlib's 68-point model, ~0.4 s; the cascade;
+        scikit-learn's first-call imports) by recognising the shipped sample once, so that the
+        first image's timings_ms are an image's, not the start-up's. dlib's model is loaded once
+        per process, the cascade once per thread (acquisition._cascade): warm up in the thread
+        that recognises. Returns self."""
+        if self.model is None:
+            return self
+        try:
+            self.recognize(sample_image_path(), max_faces=1)
+        except StepError as exc:  # a model that fails on the sample still serves other images
+            log.debug("warm-up on the sample: %s", exc)
+        return self
+
     # --- feature extraction (sections 5.2.1, 5.2.2) ---------------------------------------------
 
     def analyse(self, image: ImageInput, *, canonical: bool | None = None) -> Analysis:

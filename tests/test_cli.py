@@ -155,6 +155,21 @@ def test_recognize_steps_skips_a_failed_image_and_keeps_going(tmp_path):
     assert len(list((out / "london_003_happy").glob("*.png"))) == len(STEP_NAMES)
 
 
+def test_recognize_exit_code_says_whether_any_image_was_recognised(tmp_path):
+    """1 where every image failed, with --steps too (whose step images of the failed image once
+    replaced the list the exit code was counted against), 0 where one was recognised."""
+    blank, grey = tmp_path / "blank.png", tmp_path / "grey.png"
+    cv2.imwrite(str(blank), np.full((120, 160), 128, np.uint8))
+    cv2.imwrite(str(grey), np.full((240, 320), 90, np.uint8))
+    out = tmp_path / "steps"
+    failed = run("recognize", "--steps", out, blank, grey)
+    assert failed.returncode == 1, (failed.stdout, failed.stderr)
+    assert failed.stdout.splitlines() == [f"{f}: error: face detection failed: no face found" for f in (blank, grey)]
+    assert (out / "blank").is_dir()  # the steps reached before the failure are written
+    mixed = run("recognize", blank, FIXTURES / "london_003_happy.jpg")
+    assert mixed.returncode == 0, mixed.stderr
+
+
 # --------------------------------------------------------------------------- evaluate
 
 

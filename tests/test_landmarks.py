@@ -69,3 +69,21 @@ def test_models_know_their_backend():
         Recognizer(default_model_path("contour"), points="landmarks")
     with pytest.raises(ValueError, match="points must be"):
         Recognizer(points="sift")
+
+
+def test_one_predictor_serves_several_threads_alike():
+    """The process's one shape predictor (landmarks._shared), called from four threads at once,
+    gives every thread the landmarks one thread alone gets: its lock keeps the calls apart."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from emrec.acquisition import closest_face, detect_faces, equalised_grey
+    from emrec.imageio import read_image
+    from emrec.landmarks import detect_landmarks
+
+    image = read_image(sample_image_path())
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    box = closest_face(detect_faces(equalised_grey(image)))
+    alone = detect_landmarks(grey, box)
+    with ThreadPoolExecutor(4) as pool:
+        together = list(pool.map(lambda _: detect_landmarks(grey, box), range(40)))
+    assert alone.shape == (68, 2) and all(np.array_equal(alone, marks) for marks in together)

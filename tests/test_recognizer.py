@@ -89,6 +89,30 @@ def test_untrained_recognizer_says_so():
         Recognizer(model=None).recognize(sample_image_path())
 
 
+def test_warm_up_loads_the_models_of_its_thread():
+    """warm_up loads what the first image would (dlib's model, the thread's cascade) in the
+    calling thread, the one that then recognises; an untrained recognizer has nothing to warm up."""
+    import threading
+
+    from emrec import acquisition, landmarks
+
+    loaded = {}
+
+    def in_a_new_thread():
+        before = dict(getattr(acquisition._local, "cascades", {}))
+        rec = Recognizer(points="landmarks")
+        assert rec.warm_up() is rec
+        loaded.update(before=before, cascades=set(getattr(acquisition._local, "cascades", {})))
+
+    thread = threading.Thread(target=in_a_new_thread)
+    thread.start()
+    thread.join(120)
+    assert loaded["before"] == {} and acquisition.CASCADE_FILE in loaded["cascades"]
+    assert "predictor" in landmarks._shared
+    untrained = Recognizer(model=None)
+    assert untrained.warm_up() is untrained
+
+
 def test_training_needs_all_seven_emotions(tmp_path):
     for emotion in ("neutral", "happy"):
         (tmp_path / emotion).mkdir()

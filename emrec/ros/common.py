@@ -545,6 +545,12 @@ class RecognitionWorker:
             self._thread.join(timeout)
 
     def _run(self) -> None:
+        # In this thread, where the models are used (the cascade is loaded per thread): the first
+        # request's time is then its own, not the start-up's. Requests wait in the mailbox meanwhile.
+        try:
+            getattr(self.recognizer, "warm_up", lambda: None)()
+        except Exception:
+            traceback.print_exc()
         while True:
             request = self.mailbox.get(timeout=1.0)
             if request is CLOSED:

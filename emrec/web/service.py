@@ -92,8 +92,8 @@ class SerialRecognizer(Recognizer):
 
     Recognition requests and the images of a running job take turns image by image, so the
     service stays responsive during a job and one request never slows another down twice; OpenCV
-    still uses every core inside each detection. (The core's cascade and landmark model are per
-    thread, so this is about fairness and memory, not correctness.)
+    still uses every core inside each detection. (The core's cascade is per thread and its
+    landmark model guards itself, so this is about fairness and memory, not correctness.)
     """
 
     def __init__(self, model, lock: threading.RLock):
@@ -249,7 +249,8 @@ class Service:
             self.model_out = self.model_path
         else:
             self.model_out = Path("emrec_model.json").resolve()
-        self.recognizer = SerialRecognizer(loaded, self.pipeline_lock)
+        # The models loaded before the first request, whose time the Overview shows.
+        self.recognizer = SerialRecognizer(loaded, self.pipeline_lock).warm_up()
         self.steps = StepStore()
         self.jobs: OrderedDict[str, Job] = OrderedDict()
         self._jobs_lock = threading.Lock()
