@@ -507,7 +507,11 @@ def test_evaluation_reports_accuracy_confusion_matrices_and_roc_points(taiwanese
     assert job["state"] == "done", job
     res = job["result"]
     assert res["n_images"] == 14 and res["seconds"] > 0
-    for kind in ("distances", "angles"):
+    # The thesis's two answers and the stages beyond it that the training made; the model trained
+    # here answers as the thesis does (by distances), which the page marks as its answer.
+    assert set(res["evaluations"]) == {"distances", "angles", "fusion", "single"}
+    assert (res["model"]["emotion_stage"], res["model"]["published"]) == ("thesis", "distances")
+    for kind in ("distances", "angles", "fusion", "single"):
         ev = res["evaluations"][kind]
         assert ev["classes"] == list(EMOTIONS) and ev["columns"] == [*EMOTIONS, "failed"]
         matrix = np.array(ev["matrix"])

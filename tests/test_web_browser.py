@@ -330,19 +330,30 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
     page.click("#evaluation-start")
     result = page.locator("#evaluation-result")
     expect(result).to_be_visible(timeout=JOB_TIMEOUT)
-    for label in ("Number of images", "Computation time", "Accuracy, distance parameters", "Accuracy, angle parameters"):
+    # The thesis's two answers, then the stages beyond it that the model has (fusion, single); the
+    # one whose answer the model gives is marked (distances for the model the training test wrote,
+    # single for the shipped one where this test runs alone).
+    labels = ("distance parameters", "angle parameters", "fusion stage", "single-phase classifier")
+    for label in ("Number of images", "Computation time", *(f"Accuracy, {lab}" for lab in labels)):
         expect(result).to_contain_text(label)
-    for kind in ("distances", "angles"):
+    figures = page.locator("#evaluation-figures dt").all_text_contents()
+    assert len([f for f in figures if f.endswith("(the model's answer)")]) == 1, figures
+    for kind in ("distances", "angles", "fusion", "single"):
         assert re.fullmatch(r"\d+\.\d\d %", page.text_content(f"#accuracy-{kind}"))
     tables = page.locator("table.confusion")
-    expect(tables).to_have_count(2)
-    for i in range(2):
+    expect(tables).to_have_count(4)
+    for i, label in enumerate(labels):
+        expect(tables.nth(i).locator("caption")).to_contain_text(label)
         rows = tables.nth(i).locator("tbody tr")
         expect(rows).to_have_count(7)
         expect(rows.first.locator("td")).to_have_count(8)  # seven emotions and "failed"
         counts = [int(t) for t in tables.nth(i).locator("tbody td").all_text_contents()]
         assert sum(counts) == n
-    expect(page.locator("#roc .roc-point")).to_have_count(14)  # 7 emotions x 2 parameter types
+    expect(page.locator("#roc .roc-point")).to_have_count(28)  # 7 emotions x 4 answers
+    for shape, count in (("circle", 7), ("rect", 7), ("polygon", 14)):  # diamonds and triangles
+        expect(page.locator(f"#roc {shape}.roc-point")).to_have_count(count)
+    expect(page.locator("#roc-key")).to_have_text("\u25cf distance parameters, \u25a1 angle parameters, "
+                                                  "\u25c7 fusion stage, \u25b2 single-phase classifier")
     screenshot(page, "evaluation")
     problems = expected_errors(browser_page[1], "status of 403", "status of 422")
     assert not problems, problems

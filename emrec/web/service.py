@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import facs
 from ..datasets import Dataset, load_dataset
+from ..emotion import published_key
 from ..errors import DatasetError, EmrecError, ModelError, StepError
 from ..imageio import ImageInput, read_image
 from ..model import EmrecModel
@@ -376,7 +377,9 @@ class Service:
             out = report.to_dict()
             out["roc_points"] = {k: {c: list(p) for c, p in ev.roc_points().items()}
                                  for k, ev in report.evaluations.items()}
-            out["model"] = _model_info(rec.model, self.model_path)
+            # Which of the evaluations is the answer the model gives (Result.emotion).
+            out["model"] = {**_model_info(rec.model, self.model_path), "emotion_stage": rec.emotion_stage,
+                            "published": published_key(rec.emotion_stage)}
             return out
 
         return self._start("evaluation", ds, {}, work)

@@ -13,6 +13,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     angry: "#c62828", disgusted: "#5b8c2a", neutral: "#6d6d6d",
   };
   const KINDS = { distances: "distance parameters", angles: "angle parameters" };
+  // What an evaluation reports, in this order: the thesis's two answers (its Evaluation view),
+  // then the stages beyond the thesis the model has; each with its ROC mark.
+  const EVALUATED = { ...KINDS, fusion: "fusion stage", single: "single-phase classifier" };
+  const ROC_MARKS = { distances: "circle", angles: "square", fusion: "diamond", single: "triangle" };
   const POLL_MS = 400;
 
   let config = null;
@@ -439,15 +443,18 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
   });
 
   views.evaluation = makeJobView("evaluation", (r) => {
+    const kinds = Object.keys(EVALUATED).filter((k) => r.evaluations[k]);
+    const published = r.model && r.model.published;  // the evaluation whose answer is Result.emotion
+    const label = (k) => EVALUATED[k] + (k === published ? " (the model's answer)" : "");
     $("evaluation-figures").replaceChildren(
       el("div", {}, el("dt", {}, "Number of images"), el("dd", {}, r.n_images)),
       el("div", {}, el("dt", {}, "Computation time"), el("dd", {}, seconds(r.seconds))),
-      el("div", {}, el("dt", {}, "Accuracy, distance parameters"), el("dd", { id: "accuracy-distances" }, percent(r.accuracy.distances))),
-      el("div", {}, el("dt", {}, "Accuracy, angle parameters"), el("dd", { id: "accuracy-angles" }, percent(r.accuracy.angles))));
+      ...kinds.map((k) => el("div", {}, el("dt", {}, `Accuracy, ${label(k)}`), el("dd", { id: `accuracy-${k}` }, percent(r.accuracy[k])))));
     const matrices = $("confusion-matrices");
     matrices.replaceChildren();
-    for (const [kind, label] of Object.entries(KINDS)) matrices.append(confusionTable(r.evaluations[kind], label));
-    drawRoc(r.roc_points);
+    for (const k of kinds) matrices.append(confusionTable(r.evaluations[k], label(k)));
+    drawRoc(r.roc_points, kinds);
+    $("roc-key").replaceChildren(...kinds.flatMap((k, i) => [i ? ", " : "", el("span", { class: "roc-key" }, ROC_SYMBOLS[ROC_MARKS[k]]), ` ${EVALUATED[k]}`]));
   });
 
   function confusionTable(ev, label) {
@@ -472,7 +479,19 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     return table;
   }
 
-  function drawRoc(points) {
+  const ROC_SYMBOLS = { circle: "\u25CF", square: "\u25A1", diamond: "\u25C7", triangle: "\u25B2" };
+
+  // One emotion's ROC point: a filled circle (distances), an open square (angles), an open
+  // diamond (fusion) or a filled triangle (single), so that four stages stay apart in one plot.
+  function rocMark(shape, x, y, colour) {
+    const open = { fill: "none", stroke: colour, "stroke-width": 2, class: "roc-point" };
+    if (shape === "circle") return svg("circle", { cx: x, cy: y, r: 5, fill: colour, class: "roc-point" });
+    if (shape === "square") return svg("rect", { x: x - 4.5, y: y - 4.5, width: 9, height: 9, ...open });
+    if (shape === "diamond") return svg("polygon", { points: `${x},${y - 6} ${x + 6},${y} ${x},${y + 6} ${x - 6},${y}`, ...open });
+    return svg("polygon", { points: `${x},${y - 6} ${x + 6},${y + 4.5} ${x - 6},${y + 4.5}`, fill: colour, class: "roc-point" });
+  }
+
+  function drawRoc(points, kinds) {
     const roc = $("roc");
     roc.replaceChildren();
     const m = { l: 42, t: 14, r: 14, b: 40 };
@@ -491,13 +510,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     roc.append(svg("line", { class: "axis", x1: X(0), y1: Y(0), x2: X(0), y2: Y(1) }));
     roc.append(svg("text", { class: "label", x: X(0.5), y: 352, "text-anchor": "middle" }, "false positive rate"));
     roc.append(svg("text", { class: "label", x: 12, y: Y(0.5), "text-anchor": "middle", transform: `rotate(-90 12 ${Y(0.5)})` }, "true positive rate"));
-    for (const [kind, label] of Object.entries(KINDS)) {
+    for (const kind of kinds) {
       for (const [emotion, [fpr, tpr]] of Object.entries(points[kind] || {})) {
-        const colour = EMOTION_COLOURS[emotion] || "#333";
-        const mark = kind === "distances"
-          ? svg("circle", { cx: X(fpr), cy: Y(tpr), r: 5, fill: colour, class: "roc-point" })
-          : svg("rect", { x: X(fpr) - 4.5, y: Y(tpr) - 4.5, width: 9, height: 9, fill: "none", stroke: colour, "stroke-width": 2, class: "roc-point" });
-        mark.append(svg("title", {}, `${emotion}, ${label}: FPR ${fpr.toFixed(3)}, TPR ${tpr.toFixed(3)}`));
+        const mark = rocMark(ROC_MARKS[kind], X(fpr), Y(tpr), EMOTION_COLOURS[emotion] || "#333");
+        mark.append(svg("title", {}, `${emotion}, ${EVALUATED[kind]}: FPR ${fpr.toFixed(3)}, TPR ${tpr.toFixed(3)}`));
         roc.append(mark);
       }
     }
