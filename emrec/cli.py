@@ -124,7 +124,7 @@ def cmd_train(args) -> int:
 
 def cmd_evaluate(args) -> int:
     ds = load_dataset(args.data)
-    rec = _recognizer(args)
+    rec = _recognizer(args).warm_up()  # the time per image is the images', not the start-up's
     if not args.json:
         print(f"{len(ds)} labelled images from {ds.root} ({ds.source})", file=sys.stderr)
     _print_unlabelled(ds)
