@@ -489,10 +489,15 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
     assert result["n_images"] + result["n_failed"] == 21 and result["n_images"] >= 14 and result["seconds"] > 0
     assert len(result["failures"]) == result["n_failed"]
     assert set(result["svms"]) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single"}
+    # Unasked, the training makes a model like the one served (the shipped landmark model), not
+    # the thesis's contour one: retraining doesn't swap the system in use.
+    assert (result["points"], result["align"], result["emotion_stage"]) == ("landmarks", True, "single")
     assert result["model_file"] == str(served)
     # The new model is written and served; the old file is kept beside it.
     assert Path(result["previous_model_file"]).read_bytes() == old_bytes
-    assert EmrecModel.load(served).metadata["trained_on"]["n_images"] == result["n_images"]
+    meta = EmrecModel.load(served).metadata
+    assert meta["trained_on"]["n_images"] == result["n_images"]
+    assert (meta["points"], meta["align"], meta["emotion_stage"]) == ("landmarks", True, "single")
     model = c.get("/api/model").json()
     assert model["trained_on"]["n_images"] == result["n_images"] and model["file"] == str(served)
     assert not [p for p in served.parent.iterdir() if p.name.startswith(".")], "no temporary files left"
@@ -508,9 +513,9 @@ def test_evaluation_reports_accuracy_confusion_matrices_and_roc_points(taiwanese
     res = job["result"]
     assert res["n_images"] == 14 and res["seconds"] > 0
     # The thesis's two answers and the stages beyond it that the training made; the model trained
-    # here answers as the thesis does (by distances), which the page marks as its answer.
+    # here (like the shipped one) answers by its single stage, which the page marks as its answer.
     assert set(res["evaluations"]) == {"distances", "angles", "fusion", "single"}
-    assert (res["model"]["emotion_stage"], res["model"]["published"]) == ("thesis", "distances")
+    assert (res["model"]["emotion_stage"], res["model"]["published"]) == ("single", "single")
     for kind in ("distances", "angles", "fusion", "single"):
         ev = res["evaluations"][kind]
         assert ev["classes"] == list(EMOTIONS) and ev["columns"] == [*EMOTIONS, "failed"]
@@ -523,6 +528,24 @@ def test_evaluation_reports_accuracy_confusion_matrices_and_roc_points(taiwanese
             assert (fpr, tpr) == (m["false_positive_rate"], m["recall"])
     assert res["model"]["trained_on"]["root"] == str(parts["training"])  # the model the training just wrote
     json.dumps(res)
+
+
+def test_training_makes_the_backend_and_stage_it_is_asked_for(taiwanese_app):
+    """points, align and emotion_stage of the request are the new model's (here the thesis's own
+    system, with its fixed C and gamma to be quick); unknown values are refused before a job."""
+    c, parts, served = taiwanese_app
+    for bad in ({"points": "mesh"}, {"emotion_stage": "vote"}, {"align": "sideways"}):
+        assert c.post("/api/jobs/training", json={"path": "training", **bad}).status_code == 422, bad
+    r = c.post("/api/jobs/training", json={"path": "training", "fixed": True, "points": "contour", "align": False,
+                                          "emotion_stage": "thesis"})
+    assert r.status_code == 202, r.text
+    job = wait_for(c, r.json()["id"])
+    assert job["state"] == "done", job
+    assert (job["result"]["points"], job["result"]["align"], job["result"]["emotion_stage"]) == ("contour", False, "thesis")
+    meta = EmrecModel.load(served).metadata
+    assert (meta["points"], meta["align"], meta["emotion_stage"]) == ("contour", False, "thesis")
+    model = c.get("/api/model").json()
+    assert (model["points"], model["align"], model["emotion_stage"]) == ("contour", False, "thesis")
 
 
 def test_a_training_that_fails_after_extraction_leaves_the_served_model(taiwanese_app, tmp_path, root):

@@ -294,6 +294,11 @@ def test_training_load_start_and_see_the_result_while_the_page_stays_usable(page
     expect(page.locator("#training-start")).to_be_disabled()
     path.fill(str(data_root / "training"))
     page.click("#training-load")
+    # The options start as the served model is made (the shipped one: landmarks, eyes levelled,
+    # answering by the single stage), so that retraining keeps the system in use.
+    expect(page.locator("#training-points")).to_have_value("landmarks")
+    expect(page.locator("#training-align")).to_be_checked()
+    expect(page.locator("#training-stage")).to_have_value("single")
     n = sizes["training"]
     expect(page.locator("#training-dataset")).to_contain_text(f"{n} labelled images")
     expect(page.locator("#training-dataset")).to_contain_text("Every image could be labelled")
@@ -311,6 +316,8 @@ def test_training_load_start_and_see_the_result_while_the_page_stays_usable(page
     trained = int(result.locator("dd").first.text_content())
     assert n * 2 // 3 <= trained <= n  # images whose feature points fail are left out, and listed
     expect(result).to_contain_text(str(server["model"]))
+    expect(page.locator("#trained-points")).to_have_text("landmarks, eyes levelled")
+    expect(page.locator("#trained-stage")).to_have_text("single-phase classifier")
     expect(page.locator("#training-status")).to_contain_text(f"{n} / {n}")
     assert server["model"].is_file()
     expect(page.locator("#model-info")).to_contain_text(f"trained on {trained} images")

@@ -20,7 +20,7 @@ import os
 import time
 from importlib import resources
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Literal, Sequence
 
 import cv2
 from fastapi import FastAPI, File, HTTPException, Query, Request, UploadFile
@@ -70,6 +70,12 @@ class TrainingRequest(BaseModel):
     grouped: bool = Field(False, description="person-grouped cross-validation folds")
     folds: int = Field(10, ge=2, le=50, description="cross-validation folds of the grid search")
     extra_combinations: bool = Field(True, description="train the emotion SVM on every ROI1 x ROI2 combination")
+    # Unset: as the model served now (GET /api/model), so that retraining keeps the system in use.
+    points: Literal["contour", "landmarks"] | None = Field(
+        None, description="feature points: contour (the thesis's) or landmarks (dlib); unset: the served model's")
+    align: bool | None = Field(None, description="level the eyes before normalisation; unset: the served model's")
+    emotion_stage: Literal["thesis", "fusion", "single"] | None = Field(
+        None, description="whose answer the model gives; unset: the served model's (thesis without a model)")
 
 
 # --------------------------------------------------------------------------- middleware
@@ -289,7 +295,8 @@ def create_app(
                           "*.previous.json) and used from then on; a failed training changes nothing.")
     def start_training(body: TrainingRequest):
         job = service.start_training(body.path, fixed=body.fixed, grouped=body.grouped, folds=body.folds,
-                                     extra_combinations=body.extra_combinations)
+                                     extra_combinations=body.extra_combinations, points=body.points,
+                                     align=body.align, emotion_stage=body.emotion_stage)
         return job.to_dict()
 
     @app.post("/api/jobs/evaluation", status_code=202, tags=["jobs"],

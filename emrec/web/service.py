@@ -28,11 +28,11 @@ import numpy as np
 
 from .. import facs
 from ..datasets import Dataset, load_dataset
-from ..emotion import published_key
+from ..emotion import EMOTION_STAGES, published_key
 from ..errors import DatasetError, EmrecError, ModelError, StepError
 from ..imageio import ImageInput, read_image
 from ..model import EmrecModel
-from ..recognizer import Recognizer, default_model_path
+from ..recognizer import POINT_BACKENDS, Recognizer, default_model_path
 from ..steps import STEP_NAMES
 from .roots import DataRoots
 from .uploads import DEFAULT_MAX_BYTES, DEFAULT_MAX_PIXELS, decode_upload
@@ -97,8 +97,8 @@ class SerialRecognizer(Recognizer):
     landmark model guards itself, so this is about fairness and memory, not correctness.)
     """
 
-    def __init__(self, model, lock: threading.RLock):
-        super().__init__(model)
+    def __init__(self, model, lock: threading.RLock, **options):
+        super().__init__(model, **options)
         self._pipeline_lock = lock
 
     def analyse(self, image: ImageInput, **kwargs):
@@ -165,8 +165,10 @@ def _model_info(model: EmrecModel | None, path: Path | None) -> dict:
         return {"trained": False, "file": str(path) if path else None}
     meta = model.metadata
     return {"trained": True, "file": str(path) if path else None,
-            "shipped_default": path is not None and path == default_model_path(),
-            "created": meta.get("created"), "trained_on": meta.get("trained_on")}
+            "shipped_default": path is not None and path in (default_model_path(p) for p in POINT_BACKENDS),
+            "created": meta.get("created"), "trained_on": meta.get("trained_on"),
+            "points": meta.get("points", "contour"), "align": bool(meta.get("align", False)),
+            "emotion_stage": meta.get("emotion_stage", "thesis")}
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -348,21 +350,38 @@ class Service:
         except KeyError:
             raise NotFound(f"no job {job_id!r}") from None
 
+    def training_defaults(self) -> dict:
+        """What a training makes where the request doesn't say: a model like the one served (its
+        backend, alignment and answering stage), so that retraining doesn't silently swap the
+        system in use; the thesis's system where none is served."""
+        served = self.recognizer
+        if served.model is None:
+            return {"points": "contour", "align": False, "emotion_stage": "thesis"}
+        return {"points": served.points, "align": served.align, "emotion_stage": served.emotion_stage}
+
     def start_training(self, raw: str, *, fixed: bool = False, grouped: bool = False, folds: int = 10,
-                       extra_combinations: bool = True) -> Job:
+                       extra_combinations: bool = True, points: str | None = None, align: bool | None = None,
+                       emotion_stage: str | None = None) -> Job:
         ds = self.dataset(raw)
+        given = {"points": points, "align": align, "emotion_stage": emotion_stage}
+        made = {k: v if given[k] is None else given[k] for k, v in self.training_defaults().items()}
+        if made["emotion_stage"] not in EMOTION_STAGES:
+            raise ValueError(f"emotion_stage must be one of {', '.join(EMOTION_STAGES)}, not {made['emotion_stage']!r}")
+        # Made here, so that an unknown backend is refused before a job starts.
+        trainer = SerialRecognizer(None, self.pipeline_lock, points=made["points"], align=made["align"])
         options = {"fixed_parameters": fixed, "grouped": grouped, "folds": folds,
-                   "extra_combinations": extra_combinations}
+                   "extra_combinations": extra_combinations, **made}
 
         def work(job: Job) -> dict:
-            trainer = SerialRecognizer(None, self.pipeline_lock)
-            report = trainer.train(ds, progress=job.progress, **options)
+            report = trainer.train(ds, progress=job.progress, fixed_parameters=fixed, grouped=grouped, folds=folds,
+                                   extra_combinations=extra_combinations, emotion_stage=made["emotion_stage"])
             job.phase = "writing the model"
             written, previous = self._install(trainer.model)
             return {"n_images": report.n_images, "n_failed": report.n_failed, "seconds": report.seconds,
                     "per_emotion": trainer.model.metadata["trained_on"]["per_emotion"],
                     "failures": report.failures, "unlabelled": report.unlabelled, "svms": report.svms,
-                    "model_file": str(written), "previous_model_file": str(previous) if previous else None}
+                    "model_file": str(written), "previous_model_file": str(previous) if previous else None,
+                    **made}
 
         return self._start("training", ds, options, work)
 

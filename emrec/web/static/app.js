@@ -396,6 +396,9 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       if (kind === "training") {
         body.fixed = $("training-fixed").checked;
         body.grouped = $("training-grouped").checked;
+        body.points = $("training-points").value;
+        body.align = $("training-align").checked;
+        body.emotion_stage = $("training-stage").value;
       }
       startButton.disabled = true;
       try {
@@ -431,7 +434,9 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     const figures = el("dl", { class: "figures" },
       el("div", {}, el("dt", {}, "Number of images trained"), el("dd", {}, r.n_images)),
       el("div", {}, el("dt", {}, "Computation time"), el("dd", {}, `${seconds(r.seconds)} (${(r.seconds / Math.max(r.n_images, 1)).toFixed(3)} s per image)`)),
-      el("div", {}, el("dt", {}, "Images left out (a step failed)"), el("dd", {}, r.n_failed)));
+      el("div", {}, el("dt", {}, "Images left out (a step failed)"), el("dd", {}, r.n_failed)),
+      el("div", {}, el("dt", {}, "Feature points"), el("dd", { id: "trained-points" }, r.points + (r.align ? ", eyes levelled" : ""))),
+      el("div", {}, el("dt", {}, "The model's answer"), el("dd", { id: "trained-stage" }, STAGE_NAMES[r.emotion_stage] || r.emotion_stage)));
     node.append(figures);
     node.append(el("p", { class: "muted" }, `The new model is in use, written to ${r.model_file}`
       + (r.previous_model_file ? `; the previous one was kept as ${r.previous_model_file}.` : ".")));
@@ -547,6 +552,11 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     $("image-path").placeholder = config.data_roots.length
       ? `path inside ${config.data_roots.join(" or ")}` : "no data roots: start the server with --data-root DIR";
     views.training.setDefault(config.defaults.training);
+    // Training makes a model like the one in use unless told otherwise (Service.training_defaults).
+    const served = config.model.trained ? config.model : { points: "contour", align: false, emotion_stage: "thesis" };
+    $("training-points").value = served.points;
+    $("training-align").checked = served.align;
+    $("training-stage").value = served.emotion_stage;
     views.evaluation.setDefault(config.defaults.evaluation);
     refreshModel();
     setStatus("Ready. Load an image and click \"Start AFERS\".");
