@@ -150,6 +150,9 @@ def test_health_config_and_model(client, root):
     m = client.get("/api/model").json()
     assert m["trained"] and m["shipped_default"] and m["trained_on"]["n_images"] > 1000
     assert m["training_writes"].endswith("model.json")
+    # A training the page starts makes, unless told otherwise, a model like the one served.
+    assert (m["points"], m["align"], m["emotion_stage"]) == ("landmarks", True, "single")
+    assert c["training_defaults"] == {"points": "landmarks", "align": True, "emotion_stage": "single"}
 
 
 def test_the_page_and_its_files_are_served_with_a_strict_policy(client):
@@ -440,6 +443,9 @@ def test_no_model_means_409_for_recognition_and_evaluation(root, sample_bytes, t
     with TestClient(create_app(tmp_path / "not_yet.json", data_roots=[root])) as c:
         m = c.get("/api/model").json()
         assert m["trained"] is False and m["training_writes"] == str(tmp_path / "not_yet.json")
+        # Nothing served: a training makes the thesis's own system.
+        assert c.get("/api/config").json()["training_defaults"] == {"points": "contour", "align": False,
+                                                                     "emotion_stage": "thesis"}
         assert_words(upload(c, sample_bytes), 409, "no model")
         assert_words(c.post("/api/jobs/evaluation", json={"path": str(root)}), 409, "no model", "train")
 

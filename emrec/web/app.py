@@ -231,6 +231,7 @@ def create_app(
             "au_names": {str(k): v for k, v in facs.AU_NAMES.items()},
             "steps": [{"name": n, "title": STEP_TITLES[n]} for n in STEP_NAMES],
             "model": service.model_info(),
+            "training_defaults": service.training_defaults(),
         }
 
     @app.get("/api/model", tags=["service"], summary="The model in use and the file training writes")

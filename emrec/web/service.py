@@ -369,12 +369,10 @@ class Service:
             raise ValueError(f"emotion_stage must be one of {', '.join(EMOTION_STAGES)}, not {made['emotion_stage']!r}")
         # Made here, so that an unknown backend is refused before a job starts.
         trainer = SerialRecognizer(None, self.pipeline_lock, points=made["points"], align=made["align"])
-        options = {"fixed_parameters": fixed, "grouped": grouped, "folds": folds,
-                   "extra_combinations": extra_combinations, **made}
+        training = {"fixed_parameters": fixed, "grouped": grouped, "folds": folds, "extra_combinations": extra_combinations}
 
         def work(job: Job) -> dict:
-            report = trainer.train(ds, progress=job.progress, fixed_parameters=fixed, grouped=grouped, folds=folds,
-                                   extra_combinations=extra_combinations, emotion_stage=made["emotion_stage"])
+            report = trainer.train(ds, progress=job.progress, emotion_stage=made["emotion_stage"], **training)
             job.phase = "writing the model"
             written, previous = self._install(trainer.model)
             return {"n_images": report.n_images, "n_failed": report.n_failed, "seconds": report.seconds,
@@ -383,7 +381,7 @@ class Service:
                     "model_file": str(written), "previous_model_file": str(previous) if previous else None,
                     **made}
 
-        return self._start("training", ds, options, work)
+        return self._start("training", ds, {**training, **made}, work)
 
     def start_evaluation(self, raw: str) -> Job:
         ds = self.dataset(raw)
@@ -397,8 +395,7 @@ class Service:
             out["roc_points"] = {k: {c: list(p) for c, p in ev.roc_points().items()}
                                  for k, ev in report.evaluations.items()}
             # Which of the evaluations is the answer the model gives (Result.emotion).
-            out["model"] = {**_model_info(rec.model, self.model_path), "emotion_stage": rec.emotion_stage,
-                            "published": published_key(rec.emotion_stage)}
+            out["model"] = {**_model_info(rec.model, self.model_path), "published": published_key(rec.emotion_stage)}
             return out
 
         return self._start("evaluation", ds, {}, work)

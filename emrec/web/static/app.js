@@ -553,10 +553,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       ? `path inside ${config.data_roots.join(" or ")}` : "no data roots: start the server with --data-root DIR";
     views.training.setDefault(config.defaults.training);
     // Training makes a model like the one in use unless told otherwise (Service.training_defaults).
-    const served = config.model.trained ? config.model : { points: "contour", align: false, emotion_stage: "thesis" };
-    $("training-points").value = served.points;
-    $("training-align").checked = served.align;
-    $("training-stage").value = served.emotion_stage;
+    const made = config.training_defaults;
+    $("training-points").value = made.points;
+    $("training-align").checked = made.align;
+    $("training-stage").value = made.emotion_stage;
     views.evaluation.setDefault(config.defaults.evaluation);
     refreshModel();
     setStatus("Ready. Load an image and click \"Start AFERS\".");
