@@ -32,7 +32,7 @@ from .. import __version__
 from ..datasets import is_image_file, load_dataset
 from ..errors import DatasetError, StepError
 from ..model import EmrecModel
-from ..recognizer import Recognizer, default_model_path, sample_image_path
+from ..recognizer import Recognizer, default_model_path
 from .rows import (STEP_WORKER, error_row, normalise_path, result_rows, result_schema, rows_table,
                    step_error_row, unexpected_error_row)
 from .store import BatchError, ResultStore, is_store, read_store
@@ -231,8 +231,8 @@ def _plugin_class():
                                  f"{self.spec.emrec_version}: install the same emrec on every machine")
             limit_threads()
             self.recognizer = self.spec.build()
-            try:  # load what the first image would (e.g. the landmark predictor) now, not in a task
-                self.recognizer.recognize(sample_image_path())
+            try:  # load what the first image would (the landmark predictor, once per process) now, not in a task
+                self.recognizer.warm_up()
             except Exception as exc:  # noqa: BLE001 - a warm-up only
                 log.debug("warm-up on the sample image failed: %s", exc)
 
