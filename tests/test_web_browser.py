@@ -338,13 +338,14 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
     result = page.locator("#evaluation-result")
     expect(result).to_be_visible(timeout=JOB_TIMEOUT)
     # The thesis's two answers, then the stages beyond it that the model has (fusion, single); the
-    # one whose answer the model gives is marked (distances for the model the training test wrote,
-    # single for the shipped one where this test runs alone).
+    # one whose answer the model gives is marked: the single stage, for the model the training
+    # test wrote as for the shipped one it was made like (where this test runs alone).
     labels = ("distance parameters", "angle parameters", "fusion stage", "single-phase classifier")
     for label in ("Number of images", "Computation time", *(f"Accuracy, {lab}" for lab in labels)):
         expect(result).to_contain_text(label)
     figures = page.locator("#evaluation-figures dt").all_text_contents()
-    assert len([f for f in figures if f.endswith("(the model's answer)")]) == 1, figures
+    assert [f for f in figures if f.endswith("(the model's answer)")] == [
+        "Accuracy, single-phase classifier (the model's answer)"], figures
     for kind in ("distances", "angles", "fusion", "single"):
         assert re.fullmatch(r"\d+\.\d\d %", page.text_content(f"#accuracy-{kind}"))
     tables = page.locator("table.confusion")
