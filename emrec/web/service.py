@@ -160,15 +160,16 @@ class Job:
         }
 
 
-def _model_info(model: EmrecModel | None, path: Path | None) -> dict:
-    if model is None:
+def _model_info(rec: Recognizer, path: Path | None) -> dict:
+    """The served model: its file, what it was trained on, and how the recognizer runs it (its
+    backend, alignment and answering stage, as Recognizer reads them from the metadata)."""
+    if rec.model is None:
         return {"trained": False, "file": str(path) if path else None}
-    meta = model.metadata
+    meta = rec.model.metadata
     return {"trained": True, "file": str(path) if path else None,
             "shipped_default": path is not None and path in (default_model_path(p) for p in POINT_BACKENDS),
             "created": meta.get("created"), "trained_on": meta.get("trained_on"),
-            "points": meta.get("points", "contour"), "align": bool(meta.get("align", False)),
-            "emotion_stage": meta.get("emotion_stage", "thesis")}
+            "points": rec.points, "align": rec.align, "emotion_stage": rec.emotion_stage}
 
 
 def _png(image: np.ndarray) -> bytes:
@@ -261,7 +262,7 @@ class Service:
     # --- the served model ----------------------------------------------------------------------
 
     def model_info(self) -> dict:
-        return {**_model_info(self.recognizer.model, self.model_path), "training_writes": str(self.model_out)}
+        return {**_model_info(self.recognizer, self.model_path), "training_writes": str(self.model_out)}
 
     def _install(self, model: EmrecModel) -> tuple[Path, Path | None]:
         """Write `model` to model_out (atomically, the old file kept) and serve it from now on."""
@@ -353,10 +354,8 @@ class Service:
     def training_defaults(self) -> dict:
         """What a training makes where the request doesn't say: a model like the one served (its
         backend, alignment and answering stage), so that retraining doesn't silently swap the
-        system in use; the thesis's system where none is served."""
+        system in use; the thesis's system where none is served (an untrained Recognizer's)."""
         served = self.recognizer
-        if served.model is None:
-            return {"points": "contour", "align": False, "emotion_stage": "thesis"}
         return {"points": served.points, "align": served.align, "emotion_stage": served.emotion_stage}
 
     def start_training(self, raw: str, *, fixed: bool = False, grouped: bool = False, folds: int = 10,
@@ -395,7 +394,7 @@ class Service:
             out["roc_points"] = {k: {c: list(p) for c, p in ev.roc_points().items()}
                                  for k, ev in report.evaluations.items()}
             # Which of the evaluations is the answer the model gives (Result.emotion).
-            out["model"] = {**_model_info(rec.model, self.model_path), "published": published_key(rec.emotion_stage)}
+            out["model"] = {**_model_info(rec, self.model_path), "published": published_key(rec.emotion_stage)}
             return out
 
         return self._start("evaluation", ds, {}, work)
