@@ -6,13 +6,14 @@ import argparse
 import importlib
 import json
 import logging
+import os
 import sys
 from pathlib import Path
 
 from . import __version__, facs
-from .datasets import load_dataset
+from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .emotion import EMOTION_STAGES
-from .errors import EmrecError, StepError
+from .errors import STEP_READ, EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
 from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
 
@@ -33,8 +34,8 @@ def _recognizer(args) -> Recognizer:
 
 def cmd_recognize(args) -> int:
     rec = _recognizer(args).warm_up()  # each line's time is the image's, the first one's too
-    images = args.images or [str(sample_image_path())]
-    failed = 0
+    images, empty_folders = _image_inputs(args.images or [str(sample_image_path())], args.json)
+    failed = empty_folders
     # The default line is the closest face's (Algorithm 2): the other faces are only recognised
     # where they are printed.
     max_faces = None if args.json or args.all_faces else 1
@@ -49,10 +50,7 @@ def cmd_recognize(args) -> int:
                 reached, _ = rec.step_images(path)
                 if reached:
                     write_steps(reached, args.steps, Path(path).stem)
-            if args.json:
-                print(json.dumps({"source": path, "error": exc.to_dict()}))
-            else:
-                print(f"{path}: error: {exc.step} failed: {exc.reason}")
+            _print_error(path, exc, args.json)
             continue
         if args.steps:
             from .steps import write_steps
@@ -69,7 +67,30 @@ def cmd_recognize(args) -> int:
             log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
             log.info("  face %s of %d found; wrinkles %s", result.face["box"], result.faces_found, result.wrinkles)
             log.info("  emotion by stage (%s shown): %s", result.emotion_stage, result.emotions)
-    return 1 if failed == len(images) else 0
+    return 1 if failed == len(images) + empty_folders else 0
+
+
+def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[str], int]:
+    """The images to recognise: a file as given, a folder as the image files below it (sorted,
+    hidden ones skipped); a folder holding none gets its error line here. Also the count of such
+    folders, which count as failed inputs."""
+    images: list[str] = []
+    empty = 0
+    for item in inputs:
+        if not os.path.isdir(item):
+            images.append(item)
+            continue
+        found = image_files_below(item)
+        if not found:
+            empty += 1
+            reason = f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})"
+            _print_error(item, StepError(STEP_READ, reason, item), as_json)
+        images.extend(found)
+    return images, empty
+
+
+def _print_error(path: str, exc: StepError, as_json: bool) -> None:
+    print(json.dumps({"source": path, "error": exc.to_dict()}) if as_json else f"{path}: error: {exc.step} failed: {exc.reason}")
 
 
 def _face_line(face, stage: str = "thesis") -> str:
@@ -157,7 +178,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("recognize", help="recognise the emotion and AU codes of images")
-    r.add_argument("images", nargs="*", help="image files (default: the shipped sample)")
+    r.add_argument("images", nargs="*", help="image files or folders (every image below a folder; default: the shipped sample)")
     r.add_argument("--model", help="model file (default: the model shipped with emrec)")
     r.add_argument("--json", action="store_true", help="one JSON result per line, with every face in its \"faces\"")
     r.add_argument("--all-faces", action="store_true",

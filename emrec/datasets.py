@@ -207,8 +207,8 @@ def emotion_from_name(file_name: str) -> tuple[str | None, str]:
     return None, f"no emotion word in the file name (expected one of {', '.join(EMOTIONS)})"
 
 
-def _walk_images(folder: str) -> list[str]:
-    """Absolute paths of the image files below `folder`, recursively, sorted; hidden entries skipped."""
+def image_files_below(folder: str) -> list[str]:
+    """Paths of the image files below `folder`, recursively, sorted; hidden entries skipped."""
     found = []
     for dirpath, dirnames, filenames in os.walk(folder):
         dirnames[:] = sorted(d for d in dirnames if not d.startswith("."))
@@ -302,7 +302,7 @@ def _load_manifest(manifest: str) -> Dataset:
 def _load_folders(root: str, folders: dict[str, str]) -> Dataset:
     samples: list[Sample] = []
     unlabelled: list[Unlabelled] = []
-    for path in _walk_images(root):
+    for path in image_files_below(root):
         top = os.path.relpath(path, root).split(os.sep)[0]
         if top not in folders:
             if top == os.path.basename(path):
@@ -323,7 +323,7 @@ def _load_folders(root: str, folders: dict[str, str]) -> Dataset:
 def _load_file_names(root: str) -> Dataset:
     samples: list[Sample] = []
     unlabelled: list[Unlabelled] = []
-    for path in _walk_images(root):
+    for path in image_files_below(root):
         emotion, reason = emotion_from_name(path)
         if emotion is None:
             unlabelled.append(Unlabelled(path, reason))

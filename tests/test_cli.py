@@ -170,6 +170,30 @@ def test_recognize_exit_code_says_whether_any_image_was_recognised(tmp_path):
     assert mixed.returncode == 0, mixed.stderr
 
 
+def test_recognize_a_folder_recognises_every_image_below_it(tmp_path):
+    """A folder stands for its image files (sub-folders too, sorted, hidden and non-image files
+    left out); a folder without images is one error line and counts as a failed input."""
+    photos, empty = tmp_path / "photos", tmp_path / "empty"
+    (photos / "sub").mkdir(parents=True)
+    (photos / ".hidden").mkdir()
+    empty.mkdir()
+    shutil.copy(FIXTURES / "london_003_happy.jpg", photos / "b.jpg")
+    shutil.copy(FIXTURES / "london_003_neutral.jpg", photos / "sub" / "a.jpg")
+    shutil.copy(FIXTURES / "london_003_happy.jpg", photos / ".hidden" / "c.jpg")
+    (photos / "notes.txt").write_text("not an image")
+    proc = run("recognize", photos, empty)
+    assert proc.returncode == 0, proc.stderr
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith(f"{empty}: error: read image failed: a folder with no image files")
+    assert [line.split(": ")[0] for line in lines[1:]] == [str(photos / "b.jpg"), str(photos / "sub" / "a.jpg")]
+    assert all(" AU codes ROI1 " in line for line in lines[1:]), lines
+    only_empty = run("recognize", "--json", empty)
+    assert only_empty.returncode == 1
+    assert json.loads(only_empty.stdout)["error"] == {
+        "step": "read image", "file": str(empty),
+        "reason": "a folder with no image files (.jpg, .jpeg, .png, .bmp, .tif, .tiff, .pgm, .ppm, .webp)"}
+
+
 # --------------------------------------------------------------------------- evaluate
 
 
