@@ -518,6 +518,12 @@ class Recognizer:
     def model(self, model: EmrecModel | None) -> None:
         self._model = model
         self._emotion_cache = {}
+        # What the single stage reads, converted once per model rather than per face. Models
+        # trained before the Gabor jets name no blocks: they read shape and HOG.
+        md = model.metadata if model is not None else {}
+        template = md.get("single_template")
+        self._single_input = (tuple(md.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR),
+                              None if template is None else np.asarray(template, np.float64))
 
     def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
         """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.
@@ -560,10 +566,7 @@ class Recognizer:
                 au_codes[kind][roi] = int(label[0])
                 scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
-        # Models trained before the Gabor jets name no blocks: they read shape and HOG.
-        single_blocks = tuple(model.metadata.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
-        template = model.metadata.get("single_template")
-        template = None if template is None else np.asarray(template, np.float64)
+        single_blocks, template = self._single_input
         inputs = {"fusion": lambda: emotion_stages.fusion_vector(raw, emotion_stages.wrinkle_states(parameters)),
                   "single": lambda: emotion_stages.single_vector(parameters.canonical, single_blocks, template)[None, :]}
         for stage, make_input in inputs.items():
