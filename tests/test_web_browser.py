@@ -340,7 +340,7 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
     # The thesis's two answers, then the stages beyond it that the model has (fusion, single); the
     # one whose answer the model gives is marked: the single stage, for the model the training
     # test wrote as for the shipped one it was made like (where this test runs alone).
-    labels = ("distance parameters", "angle parameters", "fusion stage", "single-phase classifier")
+    labels = ("distance parameters", "angle parameters", "fusion of the ROI SVMs", "single-phase classifier")
     for label in ("Number of images", "Computation time", *(f"Accuracy, {lab}" for lab in labels)):
         expect(result).to_contain_text(label)
     figures = page.locator("#evaluation-figures dt").all_text_contents()
@@ -361,7 +361,7 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
     for shape, count in (("circle", 7), ("rect", 7), ("polygon", 14)):  # diamonds and triangles
         expect(page.locator(f"#roc {shape}.roc-point")).to_have_count(count)
     expect(page.locator("#roc-key")).to_have_text("\u25cf distance parameters, \u25a1 angle parameters, "
-                                                  "\u25c7 fusion stage, \u25b2 single-phase classifier")
+                                                  "\u25c7 fusion of the ROI SVMs, \u25b2 single-phase classifier")
     screenshot(page, "evaluation")
     problems = expected_errors(browser_page[1], "status of 403", "status of 422")
     assert not problems, problems

@@ -15,7 +15,7 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
   const KINDS = { distances: "distance parameters", angles: "angle parameters" };
   // What an evaluation reports, in this order: the thesis's two answers (its Evaluation view),
   // then the stages beyond the thesis the model has; each with its ROC mark.
-  const EVALUATED = { ...KINDS, fusion: "fusion stage", single: "single-phase classifier" };
+  const EVALUATED = { ...KINDS, fusion: STAGE_NAMES.fusion, single: STAGE_NAMES.single };
   const ROC_MARKS = { distances: "circle", angles: "square", fusion: "diamond", single: "triangle" };
   const POLL_MS = 400;
 
