@@ -108,6 +108,9 @@ def main() -> int:
     ap.add_argument("--seeds", type=int, default=5, help="random person splits (0: speed only)")
     ap.add_argument("--repeats", type=int, default=30)
     ap.add_argument("--json", help="also write the figures to this file")
+    ap.add_argument("--min-faces", type=float, nargs="*", default=(), metavar="SHARE",
+                    help="also time the landmark path at these smallest faces (DetectorOptions.min_face_fraction), "
+                         "against the default 0.2 in the same run")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
@@ -130,6 +133,19 @@ def main() -> int:
               f"target <= 20 ms); the thesis's detectMultiScale arguments "
               f"{base:.1f} ms (ratio {base / runs[k]['total']:.2f}x); the thesis's 560 ms (ratio {560 / runs[k]['total']:.1f}x)")
     out["speed_ms"] = runs
+    if args.min_faces:
+        print(f"\n== the smallest face searched: landmark path, median of {args.repeats} runs (ms) ==")
+        with tempfile.TemporaryDirectory() as tmp:
+            img = rafd_sized_image(Path(tmp))
+            shares = [DetectorOptions.min_face_fraction, *args.min_faces]
+            by_share = time_stages({f"{m:g}": Recognizer(points="landmarks", detector=DetectorOptions(min_face_fraction=m))
+                                    for m in shares}, img, args.repeats)
+        default = by_share[f"{shares[0]:g}"]
+        for name, r in by_share.items():
+            print(f"min_face {name:>5s}: face_acquisition {r['face_acquisition']:6.2f} ms "
+                  f"({r['face_acquisition'] / default['face_acquisition']:.2f}x the default's), "
+                  f"total {r['total']:6.2f} ms ({r['total'] / default['total']:.2f}x)")
+        out["min_face_ms"] = by_share
 
     for points, align in (("contour", False), ("landmarks", True)):
         if args.seeds <= 0:

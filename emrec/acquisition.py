@@ -40,7 +40,11 @@ class DetectorOptions:
     """How the Haar cascade is run.
 
     scale_factor, min_neighbors : the arguments of detectMultiScale.
-    min_face_fraction : smallest face searched, as a share of the image's shorter side.
+    min_face_fraction : smallest face searched, as a share of the image's shorter side, in
+        (0, 1]. The default 0.2 keeps detection within the speed budget; the faces of a group
+        photo, or of a person a few metres from a robot's camera, are smaller: 0.1 finds faces
+        half as large at ~1.8 times the time per image, 0.05 at ~5 times (bench_core.py
+        --min-faces; README, "Faces further away").
     detection_min_px : the image is shrunk (for detection only) until the smallest face searched
         is this many pixels; the cascade's own window is 24 px, so detection costs about the same
         on a 1024x681 photo as on a thumbnail. None detects at full resolution, as the thesis did
@@ -56,6 +60,9 @@ class DetectorOptions:
     detection_min_px: int | None = 24
     retry: bool = True
 
+    def __post_init__(self):
+        check_min_face(self.min_face_fraction)
+
     @classmethod
     def thesis(cls) -> "DetectorOptions":
         """detectMultiScale as the thesis ran it: OpenCV's defaults on the full-resolution image.
@@ -64,6 +71,13 @@ class DetectorOptions:
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
         return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None)
+
+
+def check_min_face(fraction: float) -> float:
+    """A smallest face share of the shorter side, checked: ValueError unless 0 < fraction <= 1."""
+    if isinstance(fraction, bool) or not isinstance(fraction, (int, float)) or not 0 < fraction <= 1:
+        raise ValueError(f"the smallest face must be a share of the image's shorter side in (0, 1], not {fraction!r}")
+    return float(fraction)
 
 
 class _Deferred:

@@ -11,6 +11,7 @@ import sys
 from pathlib import Path
 
 from . import __version__, facs
+from .acquisition import DetectorOptions, check_min_face
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .emotion import EMOTION_STAGES
 from .errors import STEP_READ, EmrecError, StepError
@@ -29,7 +30,26 @@ def _progress(enabled: bool, desc: str):
 
 
 def _recognizer(args) -> Recognizer:
-    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage)
+    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage,
+                      detector=DetectorOptions(min_face_fraction=args.min_face))
+
+
+def min_face_argument(text: str) -> float:
+    """argparse type of --min-face: a share of the shorter side in (0, 1]."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    try:
+        return check_min_face(value)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_min_face(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--min-face", type=min_face_argument, default=DetectorOptions.min_face_fraction, metavar="SHARE",
+                        help="smallest face searched, as a share of the image's shorter side (default "
+                             f"{DetectorOptions.min_face_fraction}; 0.1: faces half as large, ~1.8x the time)")
 
 
 def cmd_recognize(args) -> int:
@@ -127,7 +147,8 @@ def cmd_train(args) -> int:
     ds = load_dataset(args.data)
     print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
     _print_unlabelled(ds)
-    rec = Recognizer(model=None, points=args.points or "contour", align=args.align)
+    rec = Recognizer(model=None, points=args.points or "contour", align=args.align,
+                     detector=DetectorOptions(min_face_fraction=args.min_face))
     report = rec.train(
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
@@ -186,6 +207,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
+    add_min_face(r)
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")
@@ -204,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the model's emotion stage: the thesis's third SVM (default), fusion of the ROI SVMs' scores, "
                         "or the single-phase classifier (all three are trained)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_min_face(t)
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="confusion matrix and per-class metrics on a labelled image set")
@@ -214,6 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     e.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage (default: the model's; all are evaluated)")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    add_min_face(e)
     e.set_defaults(func=cmd_evaluate)
 
     # The interfaces register their own commands; each keeps its heavy imports (FastAPI, rclpy,

@@ -89,3 +89,18 @@ def two_faces_image(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("two_faces") / "two_faces.png"
     assert cv2.imwrite(str(path), _paste_faces(2)[0])
     return path
+
+
+#: The side of each tile of group_image: a face of ~1/6 of the image's height, under the default
+#: smallest face (1/5 of the shorter side).
+GROUP_TILE = 300
+
+
+@pytest.fixture(scope="session")
+def group_image(tmp_path_factory) -> tuple[Path, int]:
+    """Twelve London fixture faces in a 4 x 3 grid of tiles (1200x900), as a JPEG: (path, tile side)."""
+    tiles = [cv2.resize(cv2.imread(str(FIXTURES / n)), (GROUP_TILE, GROUP_TILE)) for n in FIXTURE_NAMES]
+    grid = np.vstack([np.hstack([tiles[(r * 4 + c) % 6] for c in range(4)]) for r in range(3)])
+    path = tmp_path_factory.mktemp("group") / "group.jpg"
+    assert cv2.imwrite(str(path), grid)
+    return path, GROUP_TILE

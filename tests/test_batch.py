@@ -30,6 +30,7 @@ import dask  # noqa: E402
 from distributed import Client, LocalCluster  # noqa: E402
 
 from emrec import Recognizer, StepError  # noqa: E402
+from emrec.acquisition import DetectorOptions  # noqa: E402
 from emrec.batch import BatchError, collect_inputs, iter_recognize, read_results, recognize_many, run_batch  # noqa: E402
 from emrec.batch.rows import (STEP_WORKER, TIMING_STAGES, error_row, result_rows, result_schema,  # noqa: E402
                               rows_table, step_error_row)
@@ -252,6 +253,8 @@ def test_store_lock_identity_and_interrupted_merge(tmp_path, recognizer, schema,
         ResultStore(tmp_path / "r", dict(meta, model_sha256="other"), schema).__enter__()
     with pytest.raises(BatchError, match="points="):
         ResultStore(tmp_path / "r", dict(meta, points="landmarks"), schema).__enter__()
+    with pytest.raises(BatchError, match="min_face=the default"):
+        ResultStore(tmp_path / "r", dict(meta, min_face=0.1), schema).__enter__()
 
 
 # --------------------------------------------------------------------------- on a LocalCluster
@@ -300,6 +303,22 @@ def test_points_option_reaches_the_workers(client, tmp_path, fixture_images):
     if RecognizerSpec.create(points="contour").model_sha256 != RecognizerSpec.create().model_sha256:
         with pytest.raises(BatchError, match="holds results made with"):
             run_batch(files, tmp_path / "res", client, points="contour")
+
+
+def test_min_face_option_reaches_the_workers(client, tmp_path, group_image):
+    """The group's small faces are found on the workers as in one process with the same
+    detector; a store made with the default smallest face takes no rows made with another."""
+    group = str(group_image[0])
+    near = Recognizer(detector=DetectorOptions(min_face_fraction=0.1))
+    df = recognize_many([group], client, min_face=0.1)
+    assert len(df) >= 10 and df["success"].all()
+    assert_equal_to_single_process(df, near, result_schema(near.model), [group])
+    run_batch([group], tmp_path / "res", client)
+    run_batch([group], tmp_path / "res", client, min_face=0.2)  # the default, named: the same rows
+    with pytest.raises(BatchError, match="holds results made with min_face=the default"):
+        run_batch([group], tmp_path / "res", client, min_face=0.1)
+    with pytest.raises(BatchError, match=r"min_face: .*\(0, 1\]"):
+        recognize_many([group], client, min_face=0)
 
 
 def test_run_batch_resumes_exports_and_retries(client, recognizer, schema, recognised, tmp_path, fixture_images,

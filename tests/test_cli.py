@@ -194,6 +194,24 @@ def test_recognize_a_folder_recognises_every_image_below_it(tmp_path):
         "reason": "a folder with no image files (.jpg, .jpeg, .png, .bmp, .tif, .tiff, .pgm, .ppm, .webp)"}
 
 
+def test_recognize_min_face_finds_the_smaller_faces_of_a_group(group_image):
+    """Twelve faces of ~1/6 of the image's height: below the default smallest face (1/5 of the
+    shorter side), found with --min-face 0.1, each inside its own tile."""
+    group, tile = group_image
+
+    def boxes(*options):  # of every face found; none where detection failed
+        proc = run("recognize", "--json", *options, group)
+        assert proc.returncode in (0, 1), proc.stderr
+        return [f["face"]["box"] for f in json.loads(proc.stdout).get("faces", [])]
+
+    assert not any(b[2] < tile for b in boxes())  # the tiles' faces are too small by default
+    found = boxes("--min-face", "0.1")
+    tiles_hit = {(y // tile, x // tile) for x, y, w, h in found if x % tile + w <= tile and y % tile + h <= tile}
+    assert len(tiles_hit) == len(found) >= 10, found  # each in a tile of its own; the cascade may miss one
+    bad = run("recognize", "--min-face", "0", group)
+    assert bad.returncode == 2 and "(0, 1]" in bad.stderr
+
+
 # --------------------------------------------------------------------------- evaluate
 
 

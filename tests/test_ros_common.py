@@ -50,8 +50,8 @@ ROS_FILES = REPO / "emrec" / "ros"
 
 def test_parameter_defaults_and_conversions():
     c = NodeConfig.from_values({})
-    assert (c.model, c.points, c.data_roots, c.image_topic, c.publish_image, c.rate_log_interval) == \
-        ("default", "", (), "", False, 10.0)
+    assert (c.model, c.points, c.data_roots, c.image_topic, c.publish_image, c.rate_log_interval, c.min_face) == \
+        ("default", "", (), "", False, 10.0, 0.2)
     assert not c.roots
     # None is "not set" (ROS 2's unset string array); ROS 1 gives one folder as a string, bools as text
     c = NodeConfig.from_values({"data_roots": None, "publish_image": "true", "rate_log_interval": 2})
@@ -68,6 +68,9 @@ def test_parameter_defaults_and_conversions():
     ({"publish_image": "maybe"}, "expected true or false"),
     ({"rate_log_interval": -1}, "must be >= 0"),
     ({"rate_log_interval": "often"}, "number of seconds"),
+    ({"min_face": 0}, r"min_face: .*in \(0, 1\], not 0.0"),
+    ({"min_face": 1.5}, r"min_face: .*in \(0, 1\]"),
+    ({"min_face": "far"}, "min_face: expected a number"),
 ])
 def test_bad_parameters_are_refused_with_the_parameter_named(values, words):
     with pytest.raises(ParameterError, match=words):
@@ -79,6 +82,14 @@ def test_points_backend_is_checked_against_the_recognizer():
     assert isinstance(common.make_recognizer(NodeConfig.from_values({})), Recognizer)
     with pytest.raises(ParameterError, match="points: .*nonsense"):
         common.make_recognizer(NodeConfig.from_values({"points": "nonsense"}))
+
+
+def test_min_face_sets_the_detectors_smallest_face():
+    """ROS 1 gives the launch file's value as a number or as text."""
+    for value in (0.1, "0.1"):
+        rec = common.make_recognizer(NodeConfig.from_values({"min_face": value}))
+        assert rec.detector.min_face_fraction == 0.1
+    assert common.make_recognizer(NodeConfig.from_values({})).detector.min_face_fraction == 0.2
 
 
 def test_params_yaml_sets_the_parameters_of_the_table():

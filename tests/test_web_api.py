@@ -146,6 +146,7 @@ def test_health_config_and_model(client, root):
     assert c["au_names"] == {str(k): v for k, v in AU_NAMES.items()}
     assert [s["name"] for s in c["steps"]] == list(STEP_NAMES)
     assert c["max_upload_bytes"] == 10 * 1024 * 1024
+    assert c["min_face"] == 0.2
     assert c["defaults"] == {"training": str(root), "evaluation": str(root)}  # no training/ or evaluation/ in it
     m = client.get("/api/model").json()
     assert m["trained"] and m["shipped_default"] and m["trained_on"]["n_images"] > 1000
@@ -234,6 +235,16 @@ def test_an_upload_of_several_faces_has_every_face(client, two_faces_image):
     assert d["faces"][0]["face"] == d["face"] and d["faces"][0]["emotion"] == d["emotion"] == expected.emotion
     assert d["faces"][1]["emotion"] == expected.faces[1].emotion and d["faces"][1]["error"] is None
     assert d["faces"][1]["face"]["box"][0] > 600 > d["face"]["box"][0] + d["face"]["box"][2] / 2
+
+
+def test_min_face_lets_the_service_find_smaller_faces(group_image):
+    """emrec serve --min-face: every recognizer the service makes searches down to that share."""
+    group = group_image[0].read_bytes()
+    with TestClient(create_app("default", min_face=0.1)) as c:
+        assert c.get("/api/config").json()["min_face"] == 0.1
+        d = upload(c, group, "group.jpg").json()
+        assert d["faces_found"] == len(d["faces"]) >= 10
+        assert all(f["face"]["box"][2] < group_image[1] for f in d["faces"])
 
 
 def test_step_images_are_addressable_by_url(client, sample_bytes):

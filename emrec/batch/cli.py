@@ -9,6 +9,7 @@ import signal
 import sys
 
 from .. import recognizer
+from ..cli import add_min_face
 from ..errors import EmrecError
 
 #: The feature-point backends of the core (the contour points of Algorithm 4, and others).
@@ -43,6 +44,7 @@ def register(subparsers) -> None:
     b.add_argument("--points", metavar="BACKEND",
                    help=f"feature-point backend: {' or '.join(POINT_BACKENDS)} (default: the model's)")
     b.add_argument("--model", help="model file (default: the model shipped with emrec)")
+    add_min_face(b)
     b.add_argument("--chunk-size", type=int, default=None, metavar="K", help="images per task (default 32)")
     b.add_argument("--retry-errors", action="store_true", help="recognise again the images that have only error rows")
     b.add_argument("--dashboard", action="store_true", help="serve the local cluster's Dask dashboard on 127.0.0.1")
@@ -73,7 +75,7 @@ def cmd_batch(args) -> int:
     try:
         summary = runner.run_batch(
             runner.collect_inputs(args.inputs), args.out, args.scheduler, model=args.model or "default",
-            points=args.points, n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
+            points=args.points, min_face=args.min_face, n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
             retry_errors=args.retry_errors, progress=not args.quiet, dashboard=args.dashboard)
     except KeyboardInterrupt:
         print("emrec batch: interrupted; the results so far are kept: run the same command again to resume",

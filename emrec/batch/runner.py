@@ -29,6 +29,7 @@ from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from .. import __version__
+from ..acquisition import DetectorOptions
 from ..datasets import is_image_file, load_dataset
 from ..errors import DatasetError, StepError
 from ..model import EmrecModel
@@ -125,18 +126,25 @@ def _input_paths(item: str) -> list[str]:
 # --------------------------------------------------------------------------- the recognizer on workers
 
 
-def recognizer_options(points: str | None) -> dict[str, Any]:
-    """Recognizer keyword arguments for the feature-point backend `points` (None: the default).
+def recognizer_options(points: str | None, min_face: float | None = None) -> dict[str, Any]:
+    """Recognizer keyword arguments for the feature-point backend `points` (None: the default)
+    and the smallest face searched (DetectorOptions.min_face_fraction; None: the default).
 
     Passed on only where Recognizer accepts a points argument; a core without it has only the
     contour points of Algorithm 4.
     """
+    options: dict[str, Any] = {}
+    if min_face is not None:
+        try:
+            options["detector"] = DetectorOptions(min_face_fraction=min_face)
+        except ValueError as exc:
+            raise BatchError(f"min_face: {exc}") from None
     if points is None:
-        return {}
+        return options
     if "points" in inspect.signature(Recognizer.__init__).parameters:
-        return {"points": points}
+        return {**options, "points": points}
     if points == "contour":
-        return {}
+        return options
     raise BatchError(f"points {points!r}: this emrec has only the 'contour' feature-point backend")
 
 
@@ -145,7 +153,8 @@ class RecognizerSpec:
     """What a worker needs to build the Recognizer: the model file's text and the options.
 
     points is the backend in effect (the model's own where none was asked for), so that results
-    made with and without an explicit --points of the same model count as the same.
+    made with and without an explicit --points of the same model count as the same. min_face:
+    the detector's smallest face, None for its default.
     """
 
     model_label: str
@@ -153,10 +162,14 @@ class RecognizerSpec:
     model_sha256: str
     points: str | None
     emrec_version: str = __version__
+    min_face: float | None = None
 
     @classmethod
-    def create(cls, model: str | os.PathLike | EmrecModel = "default", points: str | None = None) -> "RecognizerSpec":
-        options = recognizer_options(points)  # refuse a backend this core lacks before anything starts
+    def create(cls, model: str | os.PathLike | EmrecModel = "default", points: str | None = None,
+               min_face: float | None = None) -> "RecognizerSpec":
+        if min_face == DetectorOptions.min_face_fraction:  # the default, however given: the same rows
+            min_face = None
+        options = recognizer_options(points, min_face)  # refuse a backend this core lacks before anything starts
         if isinstance(model, EmrecModel):
             with tempfile.TemporaryDirectory() as tmp:
                 path = model.save(Path(tmp) / "model.json")
@@ -172,20 +185,21 @@ class RecognizerSpec:
         except ValueError as exc:
             raise BatchError(str(exc)) from None
         spec = cls(label, text, hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                   getattr(recognizer, "points", points))
+                   getattr(recognizer, "points", points), min_face=min_face)
         _SCHEMAS.setdefault((spec.model_sha256, spec.points), result_schema(recognizer.model))
         return spec
 
     @property
     def plugin_name(self) -> str:
-        return f"{PLUGIN_PREFIX}-{self.model_sha256[:16]}-{self.points or 'default'}"
+        face = "" if self.min_face is None else f"-face{self.min_face:g}"
+        return f"{PLUGIN_PREFIX}-{self.model_sha256[:16]}-{self.points or 'default'}{face}"
 
     def build(self) -> Recognizer:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "model.json"
             path.write_text(self.model_text, encoding="utf-8")
             model = EmrecModel.load(path)
-        return Recognizer(model, **recognizer_options(self.points))
+        return Recognizer(model, **recognizer_options(self.points, self.min_face))
 
     def schema(self):
         """The Arrow schema of the rows (its score columns are the model's classes)."""
@@ -394,10 +408,10 @@ def iter_chunk_rows(
 # --------------------------------------------------------------------------- the Python API
 
 
-def _iter_tables(paths, client, model, points, n_workers, chunk_size, max_in_flight):
+def _iter_tables(paths, client, model, points, min_face, n_workers, chunk_size, max_in_flight):
     """(schema, Arrow table per completed chunk) of the Python API's arguments."""
     files = image_paths(paths)
-    spec = RecognizerSpec.create(model, points)
+    spec = RecognizerSpec.create(model, points, min_face)
     schema = spec.schema()
     yield schema
     if not files:
@@ -414,6 +428,7 @@ def iter_recognize(
     *,
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
+    min_face: float | None = None,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -423,7 +438,7 @@ def iter_recognize(
     For very large inputs: memory holds only the chunks in flight. Rows come in completion
     order; columns as in emrec.batch.rows. Arguments as in recognize_many.
     """
-    tables = _iter_tables(paths, client, model, points, n_workers, chunk_size, max_in_flight)
+    tables = _iter_tables(paths, client, model, points, min_face, n_workers, chunk_size, max_in_flight)
     next(tables)
     for table in tables:
         yield to_pandas(table)
@@ -435,6 +450,7 @@ def recognize_many(
     *,
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
+    min_face: float | None = None,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -449,6 +465,8 @@ def recognize_many(
         processes (default: one per core) for the duration of the call.
     model : "default", a model file or an EmrecModel; sent to each worker, loaded once there.
     points : the feature-point backend (None: the Recognizer's default).
+    min_face : the smallest face searched, a share of the shorter side (None: the default, 0.2;
+        see DetectorOptions.min_face_fraction).
     chunk_size : images per task; max_in_flight : tasks submitted at once (default 2 per worker).
 
     Returns a DataFrame with the columns of emrec.batch.rows. Failed images are rows with
@@ -458,7 +476,7 @@ def recognize_many(
     import pyarrow as pa
 
     files = image_paths(paths)
-    tables = _iter_tables(files, client, model, points, n_workers, chunk_size, max_in_flight)
+    tables = _iter_tables(files, client, model, points, min_face, n_workers, chunk_size, max_in_flight)
     schema = next(tables)
     table = pa.concat_tables([schema.empty_table(), *tables])
     order = {f: i for i, f in enumerate(files)}
@@ -535,6 +553,7 @@ def run_batch(
     *,
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
+    min_face: float | None = None,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -559,10 +578,12 @@ def run_batch(
     store_path = Path(folders[0]) if folders else store_for(outs[0])
     exports = [Path(o) for o in outs if is_export(o)]
     files = image_paths(paths)
-    spec = RecognizerSpec.create(model, points)
+    spec = RecognizerSpec.create(model, points, min_face)
     schema = spec.schema()
     meta = {"model": spec.model_label, "model_sha256": spec.model_sha256, "points": spec.points,
             "emrec_version": __version__}
+    if spec.min_face is not None:  # absent where the default: stores of earlier runs stay addable
+        meta["min_face"] = spec.min_face
     n_new = n_errors = 0
     startup = seconds = 0.0
     with ResultStore(store_path, meta, schema) as store:

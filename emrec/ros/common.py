@@ -20,7 +20,6 @@ recognises on its own thread, so the middleware's callbacks never block:
 
 from __future__ import annotations
 
-import inspect
 import json
 import os
 import threading
@@ -86,6 +85,9 @@ PARAMETERS: tuple[Param, ...] = (
           "publish the input with face box, feature points and emotion on emrec/image"),
     Param("rate_log_interval", 10.0, "double",
           "seconds between log lines of the processing rate (0: no rate log)"),
+    Param("min_face", 0.2, "double",
+          "smallest face searched, as a share of the image's shorter side, in (0, 1]; 0.1 finds faces "
+          "half as large (further from the camera) at ~1.8 times the time per image"),
 )
 PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
 
@@ -133,6 +135,7 @@ class NodeConfig:
     image_topic: str = ""
     publish_image: bool = False
     rate_log_interval: float = 10.0
+    min_face: float = 0.2
     roots: DataRoots = field(default_factory=DataRoots, compare=False, repr=False)
 
     @classmethod
@@ -151,6 +154,7 @@ class NodeConfig:
             image_topic=_string("image_topic", v["image_topic"]),
             publish_image=_bool("publish_image", v["publish_image"]),
             rate_log_interval=_seconds("rate_log_interval", v["rate_log_interval"]),
+            min_face=_share("min_face", v["min_face"]),
             roots=DataRoots(roots),
         )
 
@@ -189,23 +193,29 @@ def _seconds(name: str, value: object) -> float:
     return seconds
 
 
-def make_recognizer(config: NodeConfig):
-    """The Recognizer of the node's `model` and `points` parameters.
+def _share(name: str, value: object) -> float:
+    from ..acquisition import check_min_face
 
-    `points` is passed on only when set and only where Recognizer takes it; an emrec without point
-    backends knows the contour points alone and refuses any other value.
-    """
+    try:
+        share = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ParameterError(f"{name}: expected a number, got {value!r}") from None
+    try:
+        return check_min_face(share)
+    except ValueError as exc:
+        raise ParameterError(f"{name}: {exc}") from None
+
+
+def make_recognizer(config: NodeConfig):
+    """The Recognizer of the node's `model`, `points` and `min_face` parameters."""
+    from ..acquisition import DetectorOptions
     from ..recognizer import Recognizer
 
-    points = config.points or None
-    if "points" in inspect.signature(Recognizer.__init__).parameters:
-        try:
-            return Recognizer(config.model, points=points) if points else Recognizer(config.model)
-        except (ValueError, TypeError) as exc:
-            raise ParameterError(f"points: {exc}") from None
-    if points not in (None, "contour"):
-        raise ParameterError(f"points: {points!r} is not available in this emrec; the only backend is 'contour'")
-    return Recognizer(config.model)
+    try:
+        return Recognizer(config.model, points=config.points or None,
+                          detector=DetectorOptions(min_face_fraction=config.min_face))
+    except ValueError as exc:
+        raise ParameterError(f"points: {exc}") from None
 
 
 def describe(config: NodeConfig, recognizer=None) -> str:

@@ -17,3 +17,6 @@ emrec:
     publish_image: false
     # seconds between log lines of the processing rate (0: no rate log)
     rate_log_interval: 10.0
+    # smallest face searched, as a share of the image's shorter side, in (0, 1]; 0.1 finds faces
+    # half as large (further from the camera) at ~1.8 times the time per image
+    min_face: 0.2

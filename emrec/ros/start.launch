@@ -15,6 +15,7 @@
   <arg name="image_topic" default="" doc="sensor_msgs/Image topic to recognise; empty: off"/>
   <arg name="publish_image" default="false" doc="publish the annotated image on emrec/image"/>
   <arg name="rate_log_interval" default="10.0" doc="seconds between processing-rate log lines (0: off)"/>
+  <arg name="min_face" default="0.2" doc="smallest face searched, as a share of the image's shorter side; 0.1: faces half as large, ~1.8x the time"/>
 
   <node pkg="emrec" type="emrec_ros1_node" name="emrec" output="screen" launch-prefix="$(arg python)">
     <param name="model" type="str" value="$(arg model)"/>
@@ -23,5 +24,6 @@
     <param name="image_topic" type="str" value="$(arg image_topic)"/>
     <param name="publish_image" type="bool" value="$(arg publish_image)"/>
     <param name="rate_log_interval" type="double" value="$(arg rate_log_interval)"/>
+    <param name="min_face" type="double" value="$(arg min_face)"/>
   </node>
 </launch>

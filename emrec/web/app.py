@@ -32,6 +32,7 @@ from pydantic import BaseModel, Field
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
 from .. import __version__, facs
+from ..acquisition import DetectorOptions
 from ..errors import STEP_READ, DatasetError, ModelError, StepError
 from ..evaluation import FAILED
 from ..recognizer import sample_image_path
@@ -132,14 +133,17 @@ def create_app(
     max_upload_bytes: int = DEFAULT_MAX_BYTES,
     max_pixels: int = DEFAULT_MAX_PIXELS,
     allowed_hosts: Iterable[str] | None = None,
+    min_face: float | None = None,
 ) -> FastAPI:
     """The web GUI and REST API on a new `Service` (see its parameters).
 
     allowed_hosts: Host header values answered (None: any); `emrec serve` passes the loopback
     names when bound to 127.0.0.1, so a web page elsewhere can't reach the API by DNS rebinding.
+    min_face: the detector's smallest face, a share of the shorter side (None: the default).
     """
+    detector = DetectorOptions() if min_face is None else DetectorOptions(min_face_fraction=min_face)
     service = Service(model, data_roots=data_roots, model_out=model_out,
-                      max_upload_bytes=max_upload_bytes, max_pixels=max_pixels)
+                      max_upload_bytes=max_upload_bytes, max_pixels=max_pixels, detector=detector)
     app = FastAPI(
         title="emrec",
         version=__version__,
@@ -226,6 +230,7 @@ def create_app(
             "defaults": service.roots.defaults(),
             "max_upload_bytes": service.max_upload_bytes,
             "max_pixels": service.max_pixels,
+            "min_face": service.detector.min_face_fraction,
             "emotions": list(facs.EMOTIONS),
             "failed_label": FAILED,
             "au_names": {str(k): v for k, v in facs.AU_NAMES.items()},

@@ -27,6 +27,7 @@ import cv2
 import numpy as np
 
 from .. import facs
+from ..acquisition import DetectorOptions
 from ..datasets import Dataset, load_dataset
 from ..emotion import EMOTION_STAGES, published_key
 from ..errors import DatasetError, EmrecError, ModelError, StepError
@@ -217,6 +218,7 @@ class Service:
         A model file that does not exist yet starts the service untrained; training writes it.
     data_roots : folders that server-side paths (images, datasets) must lie in.
     model_out : file training writes; default `model` if that is a file, else ./emrec_model.json.
+    detector : the face detection of every recognizer the service makes (the smallest face).
     """
 
     def __init__(
@@ -227,8 +229,10 @@ class Service:
         model_out: str | os.PathLike | None = None,
         max_upload_bytes: int = DEFAULT_MAX_BYTES,
         max_pixels: int = DEFAULT_MAX_PIXELS,
+        detector: DetectorOptions = DetectorOptions(),
     ):
         self.roots = DataRoots(list(data_roots))
+        self.detector = detector
         self.max_upload_bytes = int(max_upload_bytes)
         self.max_pixels = int(max_pixels)
         # Re-entrant: step_images runs analyse inside the same turn.
@@ -254,7 +258,7 @@ class Service:
         else:
             self.model_out = Path("emrec_model.json").resolve()
         # The models loaded before the first request, whose time the Overview shows.
-        self.recognizer = SerialRecognizer(loaded, self.pipeline_lock).warm_up()
+        self.recognizer = SerialRecognizer(loaded, self.pipeline_lock, detector=detector).warm_up()
         self.steps = StepStore()
         self.jobs: OrderedDict[str, Job] = OrderedDict()
         self._jobs_lock = threading.Lock()
@@ -275,7 +279,7 @@ class Service:
             os.replace(tmp, previous)
         model.save(target)
         # One assignment: a request holds either the old recognizer or the new one, never a mix.
-        self.recognizer = SerialRecognizer(model, self.pipeline_lock)
+        self.recognizer = SerialRecognizer(model, self.pipeline_lock, detector=self.detector)
         self.model_path = target
         return target, previous
 
@@ -367,7 +371,8 @@ class Service:
         if made["emotion_stage"] not in EMOTION_STAGES:
             raise ValueError(f"emotion_stage must be one of {', '.join(EMOTION_STAGES)}, not {made['emotion_stage']!r}")
         # Made here, so that an unknown backend is refused before a job starts.
-        trainer = SerialRecognizer(None, self.pipeline_lock, points=made["points"], align=made["align"])
+        trainer = SerialRecognizer(None, self.pipeline_lock, points=made["points"], align=made["align"],
+                                   detector=self.detector)
         training = {"fixed_parameters": fixed, "grouped": grouped, "folds": folds, "extra_combinations": extra_combinations}
 
         def work(job: Job) -> dict:
