@@ -21,12 +21,12 @@ from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
 log = logging.getLogger("emrec")
 
 
-def _progress(enabled: bool, desc: str):
+def _progress(enabled: bool, desc: str, unit: str = "img"):
     if not enabled:
         return None
     from tqdm import tqdm
 
-    return lambda items: tqdm(items, desc=desc, unit="img", file=sys.stderr, leave=False)
+    return lambda items: tqdm(items, desc=desc, unit=unit, file=sys.stderr, leave=False)
 
 
 def _recognizer(args) -> Recognizer:
@@ -153,6 +153,7 @@ def cmd_train(args) -> int:
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
         progress=_progress(not args.quiet, "features"), emotion_stage=args.stage,
+        fit_progress=_progress(not args.quiet, "fitting the SVMs and stages", unit="part"),
     )
     _print_failures(report.failures)
     rec.model.save(args.out)

@@ -691,6 +691,7 @@ class Recognizer:
         features: dict[str, Parameters] | None = None,
         stages: Iterable[str] = ("fusion", "single"),
         emotion_stage: str = "thesis",
+        fit_progress: Callable[[Iterable[str]], Iterable[str]] | None = None,
     ) -> TrainingReport:
         """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3), and the
         emotion stages beyond the thesis (emrec.emotion).
@@ -704,6 +705,9 @@ class Recognizer:
         features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
         stages : the emotion stages to train beside the thesis's ("fusion", "single").
         emotion_stage : the stage whose answer is the model's Result.emotion.
+        progress : wraps the images as their features are extracted (e.g. tqdm); fit_progress
+            wraps the names of the model's parts as each is fitted in turn (the four ROI SVMs,
+            the emotion SVM, then the stages): the grid searches take most of a training's time.
         Images where a step fails are left out of training and listed in the report.
         """
         t0 = time.perf_counter()
@@ -740,29 +744,32 @@ class Recognizer:
                                + _failure_summary(failures))
         emotions = np.array([s.emotion for s, _ in rows])
         groups = np.array(group_labels([s for s, _ in rows])) if grouped else None
+        if "single" in stages_wanted and any(p.canonical is None for _, p in rows):
+            raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
+                             "without that stage have none")
         svms: dict[str, TrainedSVM] = {}
-        for kind in PARAMETER_TYPES:
-            for roi in ROIS:
-                name = f"{roi}_{kind}"
+        single_blocks, template = None, None
+        roi_svms = [f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS]
+        parts = [*roi_svms, "emotion", *(s for s in ("fusion", "single") if s in stages_wanted)]
+        for name in (fit_progress or iter)(parts):
+            if name in roi_svms:
+                roi, kind = name.split("_")
                 codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
                 X = np.vstack([p.vector(kind, roi, scaled=scaled, averaged=averaged) for _, p in rows])
                 y = np.array([codes[e] for e in emotions])
                 svms[name] = self._fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters)
-        X, labels = facs.emotion_training_table(extra_combinations)
-        # Its table has seven rows per emotion with the extra combinations (one without), so at
-        # most seven folds; that is the table's size, not a small training set worth a warning.
-        svms["emotion"] = self._fit("emotion", X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
-        if "fusion" in stages_wanted:
-            svms["fusion"] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
-        single_blocks, template = None, None
-        if "single" in stages_wanted:
-            if any(p.canonical is None for _, p in rows):
-                raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
-                                 "without that stage have none")
-            faces = [p.canonical for _, p in rows]
-            single_blocks = emotion_stages.single_blocks(len(faces[0].points))
-            template = emotion_stages.single_template(faces, single_blocks)
-            svms["single"] = emotion_stages.train_single(faces, emotions, blocks=single_blocks, template=template)
+            elif name == "emotion":
+                X, labels = facs.emotion_training_table(extra_combinations)
+                # Its table has seven rows per emotion with the extra combinations (one without), so
+                # at most seven folds; that is the table's size, not a small set worth a warning.
+                svms[name] = self._fit(name, X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
+            elif name == "fusion":
+                svms[name] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
+            else:
+                faces = [p.canonical for _, p in rows]
+                single_blocks = emotion_stages.single_blocks(len(faces[0].points))
+                template = emotion_stages.single_template(faces, single_blocks)
+                svms[name] = emotion_stages.train_single(faces, emotions, blocks=single_blocks, template=template)
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,

@@ -157,7 +157,16 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     ds = load_dataset(taiwanese)
     train_idx, test_idx = person_split(ds, 0.55, seed=1)
     rec = Recognizer(model=None, points="landmarks", align=True)
-    rec.train(ds.subset(train_idx), grouped=True, folds=5, emotion_stage="single")
+    fitted = []
+
+    def fit_progress(names):  # sees each part of the model as its fitting starts, in order
+        for name in names:
+            fitted.append(name)
+            yield name
+
+    rec.train(ds.subset(train_idx), grouped=True, folds=5, emotion_stage="single", fit_progress=fit_progress)
+    assert fitted == ["roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single"]
+    assert set(rec.model.svms) == set(fitted)
     path = rec.model.save(tmp_path / "model.json")
     trained = Recognizer(path)
     assert trained.emotion_stage == "single"

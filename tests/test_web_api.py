@@ -491,16 +491,19 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
     busy = assert_words(c.post("/api/jobs/evaluation", json={"path": "evaluation"}), 409, "still running")
     assert busy["job"]["id"] == job["id"]
     assert upload(c, sample_bytes).status_code == 200
-    seen = []
+    seen = []  # (phase order, done) of each poll
+    phases = ("waiting", "reading images", "training the SVMs", "writing the model", "finished")
     end = time.monotonic() + JOB_TIMEOUT
     while time.monotonic() < end:
         status = c.get(f"/api/jobs/{job['id']}").json()
-        seen.append(status["progress"]["done"])
+        seen.append((phases.index(status["phase"]), status["progress"]["done"]))
         if status["state"] in ("done", "failed"):
             break
         time.sleep(0.05)
     assert status["state"] == "done", status
-    assert seen == sorted(seen) and status["progress"] == {"done": 21, "total": 21, "current": None}
+    # The images are counted as they are read, then the model's seven parts as they are fitted.
+    assert seen == sorted(seen), seen
+    assert status["progress"] == {"done": 7, "total": 7, "current": None}
     result = status["result"]
     # Some faces of the set lose a feature point; they are left out and listed, never dropped silently.
     assert result["n_images"] + result["n_failed"] == 21 and result["n_images"] >= 14 and result["seconds"] > 0

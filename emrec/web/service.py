@@ -5,7 +5,7 @@
   it in one assignment; a request in flight keeps the recognizer it started with. A failed training
   leaves the served model and its file untouched.
 - Training and evaluation run as `Job`s in a worker thread, one at a time (`Busy` otherwise), with
-  progress (done / total, current file) the page polls.
+  progress (done / total, current file or model part) the page polls.
 - Step images of the detailed view are kept for the last `KEEP_RECOGNITIONS` recognitions and
   encoded as PNG when first asked for.
 """
@@ -148,6 +148,15 @@ class Job:
             yield item
         self.done, self.current = len(items), None
         self.phase = "training the SVMs" if self.kind == "training" else "computing the metrics"
+
+    def fit_progress(self, names: Iterable[str]) -> Iterable[str]:
+        """The `fit_progress` wrapper of Recognizer.train: counts the model's parts as they are fitted."""
+        names = list(names)
+        self.total, self.done, self.phase = len(names), 0, "training the SVMs"
+        for i, name in enumerate(names):
+            self.done, self.current = i, name
+            yield name
+        self.done, self.current = len(names), None
 
     def to_dict(self) -> dict:
         end = self.finished or time.time()
@@ -376,7 +385,8 @@ class Service:
         training = {"fixed_parameters": fixed, "grouped": grouped, "folds": folds, "extra_combinations": extra_combinations}
 
         def work(job: Job) -> dict:
-            report = trainer.train(ds, progress=job.progress, emotion_stage=made["emotion_stage"], **training)
+            report = trainer.train(ds, progress=job.progress, fit_progress=job.fit_progress,
+                                   emotion_stage=made["emotion_stage"], **training)
             job.phase = "writing the model"
             written, previous = self._install(trainer.model)
             return {"n_images": report.n_images, "n_failed": report.n_failed, "seconds": report.seconds,
