@@ -491,19 +491,22 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
     busy = assert_words(c.post("/api/jobs/evaluation", json={"path": "evaluation"}), 409, "still running")
     assert busy["job"]["id"] == job["id"]
     assert upload(c, sample_bytes).status_code == 200
-    seen = []  # (phase order, done) of each poll
+    seen = []  # (phase order, what is counted, done) of each poll
     phases = ("waiting", "reading images", "training the SVMs", "writing the model", "finished")
     end = time.monotonic() + JOB_TIMEOUT
     while time.monotonic() < end:
         status = c.get(f"/api/jobs/{job['id']}").json()
-        seen.append((phases.index(status["phase"]), status["progress"]["done"]))
+        seen.append((phases.index(status["phase"]), status["progress"]["total"], status["progress"]["done"]))
         if status["state"] in ("done", "failed"):
             break
         time.sleep(0.05)
     assert status["state"] == "done", status
-    # The images are counted as they are read, then the model's seven parts as they are fitted.
-    assert seen == sorted(seen), seen
-    assert status["progress"] == {"done": 7, "total": 7, "current": None}
+    # The phases in order; the images are counted as they are read, then the model's seven parts
+    # as they are fitted (each count only grows); the finished job reports the images.
+    assert [p for p, _, _ in seen] == sorted(p for p, _, _ in seen), seen
+    assert all(d1 <= d2 for (p1, t1, d1), (p2, t2, d2) in zip(seen, seen[1:]) if (p1, t1) == (p2, t2)), seen
+    assert {t for _, t, _ in seen} <= {0, 21, 7}, seen
+    assert status["progress"] == {"done": 21, "total": 21, "current": None}
     result = status["result"]
     # Some faces of the set lose a feature point; they are left out and listed, never dropped silently.
     assert result["n_images"] + result["n_failed"] == 21 and result["n_images"] >= 14 and result["seconds"] > 0

@@ -150,13 +150,15 @@ class Job:
         self.phase = "training the SVMs" if self.kind == "training" else "computing the metrics"
 
     def fit_progress(self, names: Iterable[str]) -> Iterable[str]:
-        """The `fit_progress` wrapper of Recognizer.train: counts the model's parts as they are fitted."""
-        names = list(names)
+        """The `fit_progress` wrapper of Recognizer.train: counts the model's parts as they are
+        fitted, then the images again (what a finished job reports)."""
+        names, images = list(names), self.total
         self.total, self.done, self.phase = len(names), 0, "training the SVMs"
         for i, name in enumerate(names):
             self.done, self.current = i, name
             yield name
-        self.done, self.current = len(names), None
+        self.total = self.done = images
+        self.current = None
 
     def to_dict(self) -> dict:
         end = self.finished or time.time()
