@@ -13,7 +13,7 @@ from pathlib import Path
 from . import __version__, facs
 from .acquisition import DetectorOptions, check_min_face
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
-from .emotion import EMOTION_STAGES
+from .emotion import EMOTION_STAGES, published_key
 from .errors import STEP_READ, EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
 from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
@@ -181,15 +181,21 @@ def cmd_evaluate(args) -> int:
         print(json.dumps(report.to_dict(), indent=1))
         return 0
     _print_failures(report.failures)
+    # Every answer is reported; the one the model gives (Result.emotion) is marked, as in the web
+    # GUI's Evaluation view.
+    published = published_key(rec.emotion_stage)
     for kind, ev in report.evaluations.items():
+        mark = " (the model's answer)" if kind == published else ""
         if kind in report.roi_accuracy:
-            print(format_report(ev, title=f"Emotion by {kind} parameters (the thesis's stage)"))
+            print(format_report(ev, title=f"Emotion by {kind} parameters (the thesis's stage){mark}"))
             roi = report.roi_accuracy[kind]
             print(f"AU accuracy by {kind}: ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
         else:
-            print(format_report(ev, title=f"Emotion by the {kind} stage") + "\n")
+            print(format_report(ev, title=f"Emotion by the {kind} stage{mark}") + "\n")
+    answer = report.evaluations[published]
     print(f"evaluated {report.n_images} images in {report.seconds:.1f} s "
-          f"({report.seconds / max(report.n_images, 1):.3f} s per image)")
+          f"({report.seconds / max(report.n_images, 1):.3f} s per image); the model's answer "
+          f"({rec.emotion_stage} stage): accuracy {answer.accuracy:.2%}")
     return 0
 
 

@@ -245,6 +245,12 @@ def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
     for e in EMOTIONS:
         assert re.search(rf"^{e}\s+\d+", out, re.M), f"confusion matrix row of {e}"
     assert "evaluated 6 images" in out
+    # The answer the model gives (the shipped model's single stage) is marked, and summed up last.
+    assert re.findall(r"^Emotion by .*\(the model's answer\)$", out, re.M) == ["Emotion by the single stage (the model's answer)"]
+    single = accuracies[3][0]
+    assert out.rstrip().endswith(f"the model's answer (single stage): accuracy {single}%"), out[-200:]
+    thesis = run("evaluate", london_folder, "-q", "--stage", "thesis").stdout
+    assert "Emotion by distances parameters (the thesis's stage) (the model's answer)" in thesis
 
 
 def test_evaluate_json_and_plots(london_folder, tmp_path):
