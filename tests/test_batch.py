@@ -8,7 +8,6 @@ taiwanese set is read in place (skipped where absent), never copied.
 
 from __future__ import annotations
 
-import inspect
 import json
 import logging
 import os
@@ -199,20 +198,14 @@ def test_collect_inputs(tmp_path, fixture_images, fixtures_dir):
         collect_inputs(tmp_path / "nothing")
 
 
-CORE_HAS_POINTS = "points" in inspect.signature(Recognizer.__init__).parameters
-
-
 def test_points_backends():
     assert recognizer_options(None) == {}
-    assert recognizer_options("contour") in ({}, {"points": "contour"})
-    if CORE_HAS_POINTS:
-        with pytest.raises(BatchError, match="points must be one of"):
-            RecognizerSpec.create(points="nonsense")
-        assert RecognizerSpec.create(points="contour").points == "contour"
-        assert RecognizerSpec.create().points == Recognizer().points  # the model's backend
-    else:
-        with pytest.raises(BatchError, match="only the 'contour'"):
-            RecognizerSpec.create(points="landmarks")
+    assert recognizer_options("contour") == {"points": "contour"}
+    assert recognizer_options(None, 0.1)["detector"].min_face_fraction == 0.1
+    with pytest.raises(BatchError, match="points must be one of"):
+        RecognizerSpec.create(points="nonsense")
+    assert RecognizerSpec.create(points="contour").points == "contour"
+    assert RecognizerSpec.create().points == Recognizer().points  # the model's backend
 
 
 def test_cli_refuses_unknown_points_and_bad_options(tmp_path, fixtures_dir, capsys):
@@ -293,7 +286,6 @@ def test_iter_recognize_yields_chunks(client, fixture_images):
     assert pd.concat(frames)["file"].tolist() == [str(p) for p in fixture_images]  # one in flight: in order
 
 
-@pytest.mark.skipif(not CORE_HAS_POINTS, reason="the core has one feature-point backend")
 def test_points_option_reaches_the_workers(client, tmp_path, fixture_images):
     contour = Recognizer(points="contour")
     files = [str(p) for p in fixture_images[:3]]

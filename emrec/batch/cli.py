@@ -8,12 +8,9 @@ import logging
 import signal
 import sys
 
-from .. import recognizer
 from ..cli import add_min_face
 from ..errors import EmrecError
-
-#: The feature-point backends of the core (the contour points of Algorithm 4, and others).
-POINT_BACKENDS = getattr(recognizer, "POINT_BACKENDS", ("contour",))
+from ..recognizer import POINT_BACKENDS
 
 DESCRIPTION = """\
 Recognise every image of INPUT (a folder, recursively; a manifest.csv; an image; or a text file

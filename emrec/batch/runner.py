@@ -16,7 +16,6 @@ the results folder only on the driver. The model file is sent to the workers wit
 from __future__ import annotations
 
 import hashlib
-import inspect
 import logging
 import os
 import sys
@@ -127,25 +126,15 @@ def _input_paths(item: str) -> list[str]:
 
 
 def recognizer_options(points: str | None, min_face: float | None = None) -> dict[str, Any]:
-    """Recognizer keyword arguments for the feature-point backend `points` (None: the default)
-    and the smallest face searched (DetectorOptions.min_face_fraction; None: the default).
-
-    Passed on only where Recognizer accepts a points argument; a core without it has only the
-    contour points of Algorithm 4.
-    """
-    options: dict[str, Any] = {}
+    """Recognizer keyword arguments for the feature-point backend `points` (None: the model's)
+    and the smallest face searched (DetectorOptions.min_face_fraction; None: the default)."""
+    options: dict[str, Any] = {} if points is None else {"points": points}
     if min_face is not None:
         try:
             options["detector"] = DetectorOptions(min_face_fraction=min_face)
         except ValueError as exc:
             raise BatchError(f"min_face: {exc}") from None
-    if points is None:
-        return options
-    if "points" in inspect.signature(Recognizer.__init__).parameters:
-        return {**options, "points": points}
-    if points == "contour":
-        return options
-    raise BatchError(f"points {points!r}: this emrec has only the 'contour' feature-point backend")
+    return options
 
 
 @dataclass(frozen=True)
@@ -169,7 +158,7 @@ class RecognizerSpec:
                min_face: float | None = None) -> "RecognizerSpec":
         if min_face == DetectorOptions.min_face_fraction:  # the default, however given: the same rows
             min_face = None
-        options = recognizer_options(points, min_face)  # refuse a backend this core lacks before anything starts
+        options = recognizer_options(points, min_face)
         if isinstance(model, EmrecModel):
             with tempfile.TemporaryDirectory() as tmp:
                 path = model.save(Path(tmp) / "model.json")
@@ -185,7 +174,7 @@ class RecognizerSpec:
         except ValueError as exc:
             raise BatchError(str(exc)) from None
         spec = cls(label, text, hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                   getattr(recognizer, "points", points), min_face=min_face)
+                   recognizer.points, min_face=min_face)
         _SCHEMAS.setdefault((spec.model_sha256, spec.points), result_schema(recognizer.model))
         return spec
 
