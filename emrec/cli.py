@@ -57,8 +57,8 @@ def cmd_recognize(args) -> int:
     images, empty_folders = _image_inputs(args.images or [str(sample_image_path())], args.json)
     failed = empty_folders
     # The default line is the closest face's (Algorithm 2): the other faces are only recognised
-    # where they are printed.
-    max_faces = None if args.json or args.all_faces else 1
+    # where they are printed or drawn.
+    max_faces = None if args.json or args.all_faces or args.annotate else 1
     for path in images:
         try:
             result = rec.recognize(path, steps=bool(args.steps), max_faces=max_faces)
@@ -70,12 +70,16 @@ def cmd_recognize(args) -> int:
                 reached, _ = rec.step_images(path)
                 if reached:
                     write_steps(reached, args.steps, Path(path).stem)
+            if args.annotate and exc.step != STEP_READ:
+                _write_annotated(path, {"ok": False, "error": exc.to_dict()}, args.annotate)
             _print_error(path, exc, args.json)
             continue
         if args.steps:
             from .steps import write_steps
 
             write_steps(result.steps, args.steps, Path(path).stem)
+        if args.annotate:
+            _write_annotated(path, {"ok": True, **result.to_dict()}, args.annotate)
         if args.json:
             print(result.to_json())
         elif args.all_faces:
@@ -107,6 +111,16 @@ def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[str], int]:
             _print_error(item, StepError(STEP_READ, reason, item), as_json)
         images.extend(found)
     return images, empty
+
+
+def _write_annotated(path: str, message: dict, folder: str) -> None:
+    """DIR/<image name>.png: the input with the face boxes, points and emotions drawn (steps.annotate)."""
+    from .imageio import read_image, write_image_atomic
+    from .steps import annotate
+
+    out = Path(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    write_image_atomic(out / f"{Path(path).stem}.png", annotate(read_image(path), message))
 
 
 def _print_error(path: str, exc: StepError, as_json: bool) -> None:
@@ -212,6 +226,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--all-faces", action="store_true",
                    help="one line per face found, largest first (default: the closest face's, Algorithm 2)")
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
+    r.add_argument("--annotate", metavar="DIR",
+                   help="write each input with its faces' boxes, points and emotions drawn to DIR/<image name>.png")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     add_min_face(r)

@@ -1,4 +1,5 @@
-"""Images of every step (the GUI's detailed view, section 5.3, and the thesis's output folder).
+"""Images of every step (the GUI's detailed view, section 5.3, and the thesis's output folder), and
+the input annotated with the answer (annotate: `emrec recognize --annotate`, the ROS node's image).
 
 Colours follow Figures 5.17 and 5.18: upper components purple, lower components blue, wrinkles
 yellow in orange wrinkle zones, the division line red, contours not used green.
@@ -13,7 +14,7 @@ import numpy as np
 
 from .acquisition import Face
 from .contours import ContourResult
-from .imageio import write_image_atomic
+from .imageio import to_bgr8, write_image_atomic
 from .points import FeaturePoints
 from .regions import REGIONS, ROI1_COMPONENTS, ROI2_COMPONENTS, Rect
 
@@ -120,3 +121,52 @@ def write_steps(images: dict[str, np.ndarray], folder: str | Path, stem: str) ->
         write_image_atomic(p, img)
         paths.append(p)
     return paths
+
+
+# --- the input annotated with the answer (emrec recognize --annotate, the ROS node's emrec/image) ---
+
+def emotion_label(message: dict) -> str:
+    """The closest face's label on the annotated image: the published emotion and, for the
+    thesis's stage, its answer by angles beside it (as the thesis shows both); for another stage,
+    that stage's name, so that the thesis's answer by angles is not read as that stage's."""
+    stage = message.get("emotion_stage", "thesis")
+    detail = f"angles: {message['emotion_by_angles']}" if stage == "thesis" else f"{stage} stage"
+    return f"{message['emotion']} ({detail})"
+
+
+def annotate(image: np.ndarray, message: dict) -> np.ndarray:
+    """The input with the face box, the feature points and the emotion (or the error) drawn on it;
+    the other faces found as blue boxes with their emotion (or the step that failed).
+
+    message: Result.to_dict() with "ok": True, or {"ok": False, "error": StepError.to_dict()}
+    (the ROS node's emrec/result message is one; `emrec recognize --annotate` draws the same).
+    """
+    out = to_bgr8(image).copy()
+    t = max(1, out.shape[1] // 400)
+    scale = max(0.5, out.shape[1] / 900)
+    for face in (message.get("faces") or [])[1:]:  # faces[0] is the closest face, drawn below
+        x, y, w, h = face["face"]["box"]
+        cv2.rectangle(out, (x, y), (x + w, y + h), (255, 140, 60), t)
+        label = f"{face['error']['step']} failed" if face.get("error") else face["emotion"]
+        cv2.putText(out, label, _inside(out, label, scale * 0.7, t, (x, max(y - 6 * t, 14 * t))),
+                    cv2.FONT_HERSHEY_SIMPLEX, scale * 0.7, (255, 140, 60), t, cv2.LINE_AA)
+    if message.get("ok"):
+        x, y, w, h = message["face"]["box"]
+        cv2.rectangle(out, (x, y), (x + w, y + h), (0, 200, 0), 2 * t)
+        for px, py in message["points"].values():
+            cv2.circle(out, (int(round(px)), int(round(py))), 2 * t + 1, (0, 0, 255), -1)
+        text = emotion_label(message)
+        where, colour = _inside(out, text, scale, 4 * t, (x, max(y - 8 * t, 20 * t))), (0, 200, 0)
+    else:
+        err = message["error"]
+        text, where, colour = f"{err['step']} failed: {err['reason']}", (8 * t, 24 * t), (0, 0, 255)
+    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4 * t, cv2.LINE_AA)
+    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, t, cv2.LINE_AA)
+    return out
+
+
+def _inside(image: np.ndarray, text: str, scale: float, thickness: int, at: tuple[int, int]) -> tuple[int, int]:
+    """Where to put `text` (its bottom-left corner) near `at` so that it ends inside the image: a
+    face at the right border gets its label moved left, not cut off."""
+    (w, _), _ = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, scale, thickness)
+    return max(0, min(at[0], image.shape[1] - w - 2)), at[1]

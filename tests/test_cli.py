@@ -212,6 +212,28 @@ def test_recognize_min_face_finds_the_smaller_faces_of_a_group(group_image):
     assert bad.returncode == 2 and "(0, 1]" in bad.stderr
 
 
+def test_recognize_annotate_draws_every_face_and_the_failures(tmp_path, two_faces_image):
+    """--annotate DIR: the input with the closest face's box (green) and points, the other faces'
+    boxes (blue), or the failed step written on it; nothing for a file that can't be read."""
+    blank, broken = tmp_path / "blank.png", tmp_path / "broken.jpg"
+    cv2.imwrite(str(blank), np.full((240, 320, 3), 128, np.uint8))
+    broken.write_text("not an image")
+    out = tmp_path / "annotated"
+    proc = run("recognize", "--annotate", out, two_faces_image, blank, broken, "--json")
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout.splitlines()[0])
+    assert sorted(p.name for p in out.iterdir()) == ["blank.png", "two_faces.png"]
+    drawn, given = cv2.imread(str(out / "two_faces.png")), cv2.imread(str(two_faces_image))
+    assert drawn.shape == given.shape
+    (x, y, w, h), (x2, y2, w2, h2) = (f["face"]["box"] for f in result["faces"])
+    assert tuple(drawn[y + h // 2, x]) == (0, 200, 0)  # the closest face's box
+    assert tuple(drawn[y2 + h2 // 2, x2]) == (255, 140, 60)  # the other face's
+    px, py = (int(round(v)) for v in result["points"]["9.15"])
+    assert tuple(drawn[py, px]) == (0, 0, 255)  # a feature point
+    failed = cv2.imread(str(out / "blank.png"))
+    assert failed.shape == (240, 320, 3) and (failed[:40] != 128).any() and (failed[60:] == 128).all()
+
+
 # --------------------------------------------------------------------------- evaluate
 
 

@@ -29,6 +29,7 @@ import pytest
 import yaml
 
 import emrec
+from emrec import steps
 from emrec.errors import STEP_FACE_DETECTION, STEP_READ, StepError
 from emrec.imageio import read_image
 from emrec.recognizer import Recognizer, sample_image_path
@@ -342,8 +343,8 @@ def test_worker_answers_a_path_like_the_thesis(recognizer):
     assert set(msg["points"]) == set(expected.points) and msg["header"] is None and msg["input"] == "path"
     assert msg["timings_ms"]["total"] > 0 and msg["timings_ms"]["queued"] >= 0
     # The annotated image's label names the published stage (the shipped model's: single).
-    assert common.emotion_label(msg) == f"{expected.emotion} (single stage)"
-    assert common.emotion_label({**msg, "emotion_stage": "thesis"}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
+    assert steps.emotion_label(msg) == f"{expected.emotion} (single stage)"
+    assert steps.emotion_label({**msg, "emotion_stage": "thesis"}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
 
 
 def test_worker_recognises_an_image_message_with_its_header(recognizer):
@@ -378,7 +379,7 @@ def test_the_annotated_image_outlines_the_other_faces(recognizer, paste_faces):
     message = common.result_message(recognizer.recognize(canvas), kind="image", source="/cam")
     closest_only = dict(message, faces=message["faces"][:1])
     x, y, w, h = message["faces"][1]["face"]["box"]
-    both, one = common.annotate(canvas, message), common.annotate(canvas, closest_only)
+    both, one = steps.annotate(canvas, message), steps.annotate(canvas, closest_only)
     assert not np.array_equal(both[y - 20 : y + h + 1, x : x + w + 1], one[y - 20 : y + h + 1, x : x + w + 1])
     assert np.array_equal(both[:, :560], one[:, :560])  # the closest face's drawing is the same
 

@@ -35,6 +35,7 @@ import numpy as np
 from ..errors import STEP_READ, EmrecError, StepError
 from ..imageio import read_image, to_bgr8
 from ..roots import RootFolders
+from ..steps import annotate
 
 # --- names (appendix E.2; relative, so they follow the node's namespace and remappings) ---------
 
@@ -333,44 +334,6 @@ def error_message(error: StepError, *, kind: str, source: str, header: dict | No
 
 def to_json(message: dict) -> str:
     return json.dumps(message, separators=(",", ":"))
-
-
-# --- the annotated image of emrec/image ------------------------------------------------------------
-
-def emotion_label(message: dict) -> str:
-    """The closest face's label on the annotated image: the published emotion and, for the
-    thesis's stage, its answer by angles beside it (as the thesis shows both); for another stage,
-    that stage's name, so that the thesis's answer by angles is not read as that stage's."""
-    stage = message.get("emotion_stage", "thesis")
-    detail = f"angles: {message['emotion_by_angles']}" if stage == "thesis" else f"{stage} stage"
-    return f"{message['emotion']} ({detail})"
-
-
-def annotate(image: np.ndarray, message: dict) -> np.ndarray:
-    """The input with the face box, the feature points and the emotion (or the error) drawn on it;
-    the other faces found as blue boxes with their emotion (or the step that failed)."""
-    out = to_bgr8(image).copy()
-    t = max(1, out.shape[1] // 400)
-    scale = max(0.5, out.shape[1] / 900)
-    for face in (message.get("faces") or [])[1:]:  # faces[0] is the closest face, drawn below
-        x, y, w, h = face["face"]["box"]
-        cv2.rectangle(out, (x, y), (x + w, y + h), (255, 140, 60), t)
-        label = f"{face['error']['step']} failed" if face.get("error") else face["emotion"]
-        cv2.putText(out, label, (x, max(y - 6 * t, 14 * t)), cv2.FONT_HERSHEY_SIMPLEX, scale * 0.7, (255, 140, 60), t,
-                    cv2.LINE_AA)
-    if message.get("ok"):
-        x, y, w, h = message["face"]["box"]
-        cv2.rectangle(out, (x, y), (x + w, y + h), (0, 200, 0), 2 * t)
-        for px, py in message["points"].values():
-            cv2.circle(out, (int(round(px)), int(round(py))), 2 * t + 1, (0, 0, 255), -1)
-        text, where = emotion_label(message), (x, max(y - 8 * t, 20 * t))
-        colour = (0, 200, 0)
-    else:
-        err = message["error"]
-        text, where, colour = f"{err['step']} failed: {err['reason']}", (8 * t, 24 * t), (0, 0, 255)
-    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4 * t, cv2.LINE_AA)
-    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, t, cv2.LINE_AA)
-    return out
 
 
 # --- drop, don't queue ---------------------------------------------------------------------------
