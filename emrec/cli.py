@@ -59,7 +59,7 @@ def cmd_recognize(args) -> int:
     # The default line is the closest face's (Algorithm 2): the other faces are only recognised
     # where they are printed or drawn.
     max_faces = None if args.json or args.all_faces or args.annotate else 1
-    for path in images:
+    for path, name in images:
         try:
             result = rec.recognize(path, steps=bool(args.steps), max_faces=max_faces)
         except StepError as exc:
@@ -69,17 +69,17 @@ def cmd_recognize(args) -> int:
 
                 reached, _ = rec.step_images(path)
                 if reached:
-                    write_steps(reached, args.steps, Path(path).stem)
+                    write_steps(reached, args.steps, name)
             if args.annotate and exc.step != STEP_READ:
-                _write_annotated(path, {"ok": False, "error": exc.to_dict()}, args.annotate)
+                _write_annotated(path, {"ok": False, "error": exc.to_dict()}, args.annotate, name)
             _print_error(path, exc, args.json)
             continue
         if args.steps:
             from .steps import write_steps
 
-            write_steps(result.steps, args.steps, Path(path).stem)
+            write_steps(result.steps, args.steps, name)
         if args.annotate:
-            _write_annotated(path, {"ok": True, **result.to_dict()}, args.annotate)
+            _write_annotated(path, {"ok": True, **result.to_dict()}, args.annotate, name)
         if args.json:
             print(result.to_json())
         elif args.all_faces:
@@ -94,33 +94,36 @@ def cmd_recognize(args) -> int:
     return 1 if failed == len(images) + empty_folders else 0
 
 
-def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[str], int]:
-    """The images to recognise: a file as given, a folder as the image files below it (sorted,
-    hidden ones skipped); a folder holding none gets its error line here. Also the count of such
-    folders, which count as failed inputs."""
-    images: list[str] = []
+def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[tuple[str, str]], int]:
+    """The images to recognise, each with the name its --steps / --annotate output takes: a file
+    as given (its name without the extension), a folder as the image files below it (sorted,
+    hidden ones skipped; named by their path from the folder, folder/sub/name, so that files of the
+    same name in two sub-folders stay apart). A folder holding none gets its error line here; the
+    count of such folders, which count as failed inputs, comes second."""
+    images: list[tuple[str, str]] = []
     empty = 0
     for item in inputs:
         if not os.path.isdir(item):
-            images.append(item)
+            images.append((item, Path(item).stem))
             continue
         found = image_files_below(item)
         if not found:
             empty += 1
             reason = f"a folder with no image files ({', '.join(IMAGE_EXTENSIONS)})"
             _print_error(item, StepError(STEP_READ, reason, item), as_json)
-        images.extend(found)
+        top = os.path.basename(os.path.abspath(item))
+        images.extend((f, Path(top, os.path.relpath(f, item)).with_suffix("").as_posix()) for f in found)
     return images, empty
 
 
-def _write_annotated(path: str, message: dict, folder: str) -> None:
-    """DIR/<image name>.png: the input with the face boxes, points and emotions drawn (steps.annotate)."""
+def _write_annotated(path: str, message: dict, folder: str, name: str) -> None:
+    """DIR/<name>.png: the input with the face boxes, points and emotions drawn (steps.annotate)."""
     from .imageio import read_image, write_image_atomic
     from .steps import annotate
 
-    out = Path(folder)
-    out.mkdir(parents=True, exist_ok=True)
-    write_image_atomic(out / f"{Path(path).stem}.png", annotate(read_image(path), message))
+    out = Path(folder) / f"{name}.png"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    write_image_atomic(out, annotate(read_image(path), message))
 
 
 def _print_error(path: str, exc: StepError, as_json: bool) -> None:
@@ -225,9 +228,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--json", action="store_true", help="one JSON result per line, with every face in its \"faces\"")
     r.add_argument("--all-faces", action="store_true",
                    help="one line per face found, largest first (default: the closest face's, Algorithm 2)")
-    r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/")
+    r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/ "
+                                                  "(an image found in a folder: DIR/<folder>/<its path there>/)")
     r.add_argument("--annotate", metavar="DIR",
-                   help="write each input with its faces' boxes, points and emotions drawn to DIR/<image name>.png")
+                   help="write each input with its faces' boxes, points and emotions drawn to DIR/<image name>.png "
+                        "(named as by --steps)")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     add_min_face(r)

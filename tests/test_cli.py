@@ -179,14 +179,19 @@ def test_recognize_a_folder_recognises_every_image_below_it(tmp_path):
     empty.mkdir()
     shutil.copy(FIXTURES / "london_003_happy.jpg", photos / "b.jpg")
     shutil.copy(FIXTURES / "london_003_neutral.jpg", photos / "sub" / "a.jpg")
+    shutil.copy(FIXTURES / "london_002_happy.jpg", photos / "sub" / "b.jpg")
     shutil.copy(FIXTURES / "london_003_happy.jpg", photos / ".hidden" / "c.jpg")
     (photos / "notes.txt").write_text("not an image")
-    proc = run("recognize", photos, empty)
+    drawn = tmp_path / "drawn"
+    proc = run("recognize", photos, empty, "--annotate", drawn)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
     assert lines[0].startswith(f"{empty}: error: read image failed: a folder with no image files")
-    assert [line.split(": ")[0] for line in lines[1:]] == [str(photos / "b.jpg"), str(photos / "sub" / "a.jpg")]
+    assert [line.split(": ")[0] for line in lines[1:]] == [str(photos / f) for f in ("b.jpg", "sub/a.jpg", "sub/b.jpg")]
     assert all(" AU codes ROI1 " in line for line in lines[1:]), lines
+    # The outputs are named by the path in the folder: the two b.jpg stay apart.
+    assert sorted(p.relative_to(drawn).as_posix() for p in drawn.rglob("*.png")) == [
+        "photos/b.png", "photos/sub/a.png", "photos/sub/b.png"]
     only_empty = run("recognize", "--json", empty)
     assert only_empty.returncode == 1
     assert json.loads(only_empty.stdout)["error"] == {
