@@ -8,6 +8,7 @@ import json
 import logging
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__, facs
@@ -53,6 +54,10 @@ def add_min_face(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_recognize(args) -> int:
+    for option, folder in (("--steps", args.steps), ("--annotate", args.annotate)):
+        if folder:  # an output that can't be written is the command's error, found before any image
+            with _writing(option, folder):
+                Path(folder).mkdir(parents=True, exist_ok=True)
     rec = _recognizer(args).warm_up()  # each line's time is the image's, the first one's too
     images, empty_folders = _image_inputs(args.images or [str(sample_image_path())], args.json)
     failed = empty_folders
@@ -69,17 +74,21 @@ def cmd_recognize(args) -> int:
 
                 reached, _ = rec.step_images(path)
                 if reached:
-                    write_steps(reached, args.steps, name)
+                    with _writing("--steps", args.steps):
+                        write_steps(reached, args.steps, name)
             if args.annotate and exc.step != STEP_READ:
-                _write_annotated(path, {"ok": False, "error": exc.to_dict()}, args.annotate, name)
+                with _writing("--annotate", args.annotate):
+                    _write_annotated(path, {"ok": False, "error": exc.to_dict()}, args.annotate, name)
             _print_error(path, exc, args.json)
             continue
         if args.steps:
             from .steps import write_steps
 
-            write_steps(result.steps, args.steps, name)
+            with _writing("--steps", args.steps):
+                write_steps(result.steps, args.steps, name)
         if args.annotate:
-            _write_annotated(path, {"ok": True, **result.to_dict()}, args.annotate, name)
+            with _writing("--annotate", args.annotate):
+                _write_annotated(path, {"ok": True, **result.to_dict()}, args.annotate, name)
         if args.json:
             print(result.to_json())
         elif args.all_faces:
@@ -114,6 +123,16 @@ def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[tuple[str, str
         top = os.path.basename(os.path.abspath(item))
         images.extend((f, Path(top, os.path.relpath(f, item)).with_suffix("").as_posix()) for f in found)
     return images, empty
+
+
+@contextmanager
+def _writing(option: str, folder: str):
+    """An output folder that can't be written (not a folder, no permission, disk full) ends the
+    command with one error line naming the option, not a traceback."""
+    try:
+        yield
+    except OSError as exc:
+        raise EmrecError(f"{option} {folder}: cannot write there ({exc.strerror or exc})") from None
 
 
 def _write_annotated(path: str, message: dict, folder: str, name: str) -> None:

@@ -237,6 +237,9 @@ def test_recognize_annotate_draws_every_face_and_the_failures(tmp_path, two_face
     assert tuple(drawn[py, px]) == (0, 0, 255)  # a feature point
     failed = cv2.imread(str(out / "blank.png"))
     assert failed.shape == (240, 320, 3) and (failed[:40] != 128).any() and (failed[60:] == 128).all()
+    # An output that can't be written is a usage error, found before any image is recognised.
+    for option in ("--annotate", "--steps"):
+        assert_clean_error(run("recognize", option, broken, two_faces_image), option, str(broken), "cannot write")
 
 
 # --------------------------------------------------------------------------- evaluate
