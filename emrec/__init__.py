@@ -6,6 +6,7 @@
     >>> result.emotion, result.au_codes["distances"]
 """
 
+from .acquisition import DetectorOptions
 from .errors import DatasetError, EmrecError, ModelError, StepError
 from .facs import EMOTIONS
 from .recognizer import Analysis, EvaluationReport, FaceResult, Recognizer, Result, TrainingReport
@@ -16,6 +17,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "Recognizer", "Result", "FaceResult", "Analysis", "TrainingReport", "EvaluationReport", "EmrecModel",
+    "DetectorOptions",
     "Dataset", "Sample", "load_dataset", "EMOTIONS",
     "EmrecError", "StepError", "ModelError", "DatasetError", "__version__",
 ]

@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 import pytest
 
+import emrec
 from emrec import Recognizer
 from emrec.acquisition import (
     Box,
@@ -344,3 +345,14 @@ def test_a_deferred_normalisation_still_fails_at_acquisition():
     with pytest.raises(StepError) as info:
         acquire_face(img, box=Box(10, 10, MIN_FACE_SIZE - 5, MIN_FACE_SIZE - 5))
     assert info.value.step == STEP_NORMALISATION
+
+
+def test_detector_options_refuse_a_smallest_face_that_is_no_share():
+    """min_face_fraction is a share of the shorter side in (0, 1]; anything else is refused when
+    the options are made, not when the first image is searched. emrec exports them."""
+    assert emrec.DetectorOptions is DetectorOptions
+    assert DetectorOptions(min_face_fraction=1).min_face_fraction == 1
+    assert DetectorOptions(min_face_fraction=0.05).min_face_fraction == 0.05
+    for bad in (0, -0.1, 1.5, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match=r"share of the image's shorter side in \(0, 1\]"):
+            DetectorOptions(min_face_fraction=bad)
