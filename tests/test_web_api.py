@@ -247,6 +247,26 @@ def test_min_face_lets_the_service_find_smaller_faces(group_image):
         assert all(f["face"]["box"][2] < group_image[1] for f in d["faces"])
 
 
+def test_min_face_of_one_recognition(group_image):
+    """?min_face= sets the smallest face of that recognition only, by upload and by path; a value
+    that is no share of the image is a 422."""
+    path, tile = group_image
+    group = path.read_bytes()
+    with TestClient(create_app("default", data_roots=[path.parent])) as c:
+        small = upload_with(c, group, "min_face=0.1").json()
+        assert small["faces_found"] >= 10
+        default = upload_with(c, group, "steps=false").json()
+        assert not any(f["face"]["box"][2] < tile for f in default.get("faces", []))
+        by_path = c.post("/api/recognitions/by-path?min_face=0.1", json={"path": path.name}).json()
+        assert by_path["faces_found"] == small["faces_found"]
+        for bad in ("0", "1.5", "far"):
+            assert upload_with(c, group, f"min_face={bad}").status_code == 422
+
+
+def upload_with(client: TestClient, data: bytes, query: str):
+    return client.post(f"/api/recognitions?{query}", files={"image": ("group.jpg", data, "image/jpeg")})
+
+
 def test_step_images_are_addressable_by_url(client, sample_bytes):
     d = upload(client, sample_bytes, steps=True).json()
     steps = d["step_images"]

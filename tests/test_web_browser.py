@@ -280,6 +280,20 @@ def test_overview_several_faces_outlines_every_face(page, two_faces_image):
     assert (box, other) == ([float(v) for v in truth.faces[0].face["box"]], [float(v) for v in truth.faces[1].face["box"]])
 
 
+def test_overview_smallest_face_finds_a_groups_faces(page, group_image):
+    """The twelve faces of a group photo are under the server's smallest face; choosing 1/10 in
+    the Overview finds them, for that recognition only."""
+    page.click("#tab-overview")
+    page.set_input_files("#file-input", str(group_image[0]))
+    page.select_option("#min-face", "0.1")
+    page.click("#start-afers")
+    sync_api.expect(page.locator("#status")).to_contain_text("more faces outlined")
+    assert page.locator("#overlay rect.other-face").count() >= 9
+    page.select_option("#min-face", "")  # the server's again: none of the small faces
+    page.click("#start-afers")
+    sync_api.expect(page.locator("#overlay rect.other-face")).to_have_count(0)
+
+
 # --------------------------------------------------------------------------- 3. training
 
 

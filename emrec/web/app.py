@@ -125,6 +125,11 @@ def _error(status: int, detail: str, **extra) -> JSONResponse:
 # --------------------------------------------------------------------------- the app
 
 
+#: The recognitions' `min_face` query parameter: this request's smallest face.
+MIN_FACE_QUERY = Query(None, gt=0, le=1, description="smallest face searched, as a share of the image's shorter "
+                                                    "side (default: the server's, /api/config min_face)")
+
+
 def create_app(
     model="default",
     *,
@@ -251,7 +256,8 @@ def create_app(
                           "plus `recognition_id`, `image_size` and, with `steps=true`, `step_images` "
                           "(URLs of the detailed view's images).")
     async def recognize_upload(image: UploadFile = File(..., description="the image file"),
-                               steps: bool = Query(False, description="keep the step images")):
+                               steps: bool = Query(False, description="keep the step images"),
+                               min_face: float | None = MIN_FACE_QUERY):
         t0 = time.perf_counter()
         data = await image.read(service.max_upload_bytes + 1)
         if len(data) > service.max_upload_bytes:
@@ -261,14 +267,17 @@ def create_app(
             return _error(400, f"{name}: the uploaded file is empty")
         array = await run_in_threadpool(service.decode_upload, data, name)
         read_ms = (time.perf_counter() - t0) * 1000.0
-        return await run_in_threadpool(lambda: service.recognize(array, name, steps=steps, read_ms=read_ms))
+        return await run_in_threadpool(lambda: service.recognize(array, name, steps=steps, read_ms=read_ms,
+                                                                 min_face=min_face))
 
     @app.post("/api/recognitions/by-path", tags=["recognition"],
               summary="Recognise an image on the server, by a path inside the data roots")
-    def recognize_path(body: PathRequest, steps: bool = Query(False, description="keep the step images")):
+    def recognize_path(body: PathRequest, steps: bool = Query(False, description="keep the step images"),
+                       min_face: float | None = MIN_FACE_QUERY):
         t0 = time.perf_counter()
         array, source = service.read_path(body.path)
-        return service.recognize(array, source, steps=steps, read_ms=(time.perf_counter() - t0) * 1000.0)
+        return service.recognize(array, source, steps=steps, read_ms=(time.perf_counter() - t0) * 1000.0,
+                                 min_face=min_face)
 
     @app.get("/api/recognitions/{recognition_id}/steps/{name}.png", tags=["recognition"],
              summary="A step image of a recent recognition (PNG)",

@@ -19,7 +19,7 @@ import threading
 import time
 import uuid
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Iterable
 
@@ -305,10 +305,16 @@ class Service:
         return read_image(path), str(path)
 
     def recognize(self, image: np.ndarray, source: str | None, *, steps: bool = False,
-                  read_ms: float = 0.0) -> dict:
+                  read_ms: float = 0.0, min_face: float | None = None) -> dict:
         """The Result of the core as a dict, plus recognition_id, image_size, au_descriptions and,
-        with `steps`, step_images (names, captions, URLs relative to the API)."""
+        with `steps`, step_images (names, captions, URLs relative to the API). min_face: this
+        request's smallest face (None: the service's detector)."""
         rec = self.recognizer  # this request's model, even if a training swaps it meanwhile
+        if min_face is not None and min_face != rec.detector.min_face_fraction:
+            # The same model and backend, another detector: a recognizer of its own, cheap to make
+            # (the model is shared, not loaded; the cascade and dlib's model are per thread / process).
+            rec = SerialRecognizer(rec.model, self.pipeline_lock, points=rec.points, align=rec.align,
+                                   detector=replace(rec.detector, min_face_fraction=min_face))
         rid = uuid.uuid4().hex[:16]
         h, w = image.shape[:2]
         try:

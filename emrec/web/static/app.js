@@ -217,12 +217,15 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     const t0 = performance.now();
     try {
       let result;
+      // The smallest face searched: this request's, where one is chosen, else the server's.
+      const minFace = $("min-face").value;
+      const query = "?steps=true" + (minFace ? `&min_face=${encodeURIComponent(minFace)}` : "");
       if (state.file) {
         const form = new FormData();
         form.append("image", state.file, state.file.name);
-        result = await api("POST", "api/recognitions?steps=true", form);
+        result = await api("POST", `api/recognitions${query}`, form);
       } else if (state.path) {
-        result = await api("POST", "api/recognitions/by-path?steps=true", { path: state.path });
+        result = await api("POST", `api/recognitions/by-path${query}`, { path: state.path });
       } else {
         throw new Error("Load an image first.");
       }
