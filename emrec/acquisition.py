@@ -80,6 +80,16 @@ def check_min_face(fraction: float) -> float:
     return float(fraction)
 
 
+def parse_min_face(value: object) -> float:
+    """A smallest face as a user gives it (a number, or its text: a command line, a ROS launch
+    file), checked as check_min_face; ValueError naming what is wrong."""
+    try:
+        share = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        raise ValueError(f"expected a number, a share of the image's shorter side in (0, 1], not {value!r}") from None
+    return check_min_face(share)
+
+
 class _Deferred:
     """A Face field that may be given as a zero-argument function, called on first use (and kept).
 

@@ -12,7 +12,7 @@ from contextlib import contextmanager
 from pathlib import Path
 
 from . import __version__, facs
-from .acquisition import DetectorOptions, check_min_face
+from .acquisition import DetectorOptions, parse_min_face
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .emotion import EMOTION_STAGES, published_key
 from .errors import STEP_READ, EmrecError, StepError
@@ -38,11 +38,7 @@ def _recognizer(args) -> Recognizer:
 def min_face_argument(text: str) -> float:
     """argparse type of --min-face: a share of the shorter side in (0, 1]."""
     try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    try:
-        return check_min_face(value)
+        return parse_min_face(text)
     except ValueError as exc:
         raise argparse.ArgumentTypeError(str(exc)) from None
 

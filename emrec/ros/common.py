@@ -195,14 +195,10 @@ def _seconds(name: str, value: object) -> float:
 
 
 def _share(name: str, value: object) -> float:
-    from ..acquisition import check_min_face
+    from ..acquisition import parse_min_face
 
     try:
-        share = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ParameterError(f"{name}: expected a number, got {value!r}") from None
-    try:
-        return check_min_face(share)
+        return parse_min_face(value)
     except ValueError as exc:
         raise ParameterError(f"{name}: {exc}") from None
 
