@@ -103,7 +103,8 @@ def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[tuple[str, str
     """The images to recognise, each with the name its --steps / --annotate output takes: a file
     as given (its name without the extension), a folder as the image files below it (sorted,
     hidden ones skipped; named by their path from the folder, folder/sub/name, so that files of the
-    same name in two sub-folders stay apart). A folder holding none gets its error line here; the
+    same name in two sub-folders stay apart); a name given twice is made distinct (_unique_names).
+    A folder holding none gets its error line here; the
     count of such folders, which count as failed inputs, comes second."""
     images: list[tuple[str, str]] = []
     empty = 0
@@ -118,7 +119,23 @@ def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[tuple[str, str
             _print_error(item, StepError(STEP_READ, reason, item), as_json)
         top = os.path.basename(os.path.abspath(item))
         images.extend((f, Path(top, os.path.relpath(f, item)).with_suffix("").as_posix()) for f in found)
-    return images, empty
+    return _unique_names(images), empty
+
+
+def _unique_names(images: list[tuple[str, str]]) -> list[tuple[str, str]]:
+    """The output names made distinct where two inputs would share one (a/face.jpg and b/face.png
+    given one by one are both 'face'): the second is 'face-2', the third 'face-3', so that no
+    image's --steps or --annotate output overwrites another's."""
+    taken: set[str] = set()
+    named = []
+    for path, name in images:
+        unique, n = name, 1
+        while unique.lower() in taken:  # lower: the names must stay apart on case-blind file systems too
+            n += 1
+            unique = f"{name}-{n}"
+        taken.add(unique.lower())
+        named.append((path, unique))
+    return named
 
 
 @contextmanager

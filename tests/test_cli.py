@@ -199,6 +199,26 @@ def test_recognize_a_folder_recognises_every_image_below_it(tmp_path):
         "reason": "a folder with no image files (.jpg, .jpeg, .png, .bmp, .tif, .tiff, .pgm, .ppm, .webp)"}
 
 
+def test_recognize_keeps_the_outputs_of_same_named_files_apart(tmp_path):
+    """Two files of one name given one by one (and a name differing only in case) each get their
+    own --annotate and --steps output: face, face-2, face-3."""
+    for folder, name, fixture in (("a", "face.jpg", "london_003_happy.jpg"), ("b", "face.png", "london_003_neutral.jpg"),
+                                  ("c", "FACE.jpg", "london_002_happy.jpg")):
+        (tmp_path / folder).mkdir()
+        image = cv2.imread(str(FIXTURES / fixture))
+        cv2.imwrite(str(tmp_path / folder / name), image)
+    drawn, steps = tmp_path / "drawn", tmp_path / "steps"
+    inputs = [tmp_path / "a" / "face.jpg", tmp_path / "b" / "face.png", tmp_path / "c" / "FACE.jpg"]
+    proc = run("recognize", "--annotate", drawn, "--steps", steps, *inputs)
+    assert proc.returncode == 0, proc.stderr
+    assert sorted(p.name for p in drawn.iterdir()) == ["FACE-3.png", "face-2.png", "face.png"]
+    assert sorted(p.name for p in steps.iterdir()) == ["FACE-3", "face", "face-2"]
+    # Each drawing is of its own input: the same size, different pictures.
+    drawings = [cv2.imread(str(drawn / n)) for n in ("face.png", "face-2.png", "FACE-3.png")]
+    assert all(d.shape == drawings[0].shape for d in drawings)
+    assert all(np.abs(a.astype(int) - b).mean() > 5 for a, b in ((drawings[0], drawings[1]), (drawings[1], drawings[2])))
+
+
 def test_recognize_min_face_finds_the_smaller_faces_of_a_group(group_image):
     """Twelve faces of ~1/6 of the image's height: below the default smallest face (1/5 of the
     shorter side), found with --min-face 0.1, each inside its own tile."""
