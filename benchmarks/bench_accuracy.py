@@ -34,6 +34,7 @@ from emrec import Recognizer, load_dataset
 from emrec.datasets import person_split
 from emrec.emotion import published_key
 from emrec.errors import StepError
+from emrec.facs import ROI1_CODES, ROI2_CODES
 from emrec.recognizer import default_model_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -49,7 +50,7 @@ def splits(ds, features, rec: Recognizer, seeds: int) -> dict:
         rec.train(ds.subset(train_idx), features=features, grouped=True, seed=seed)
         rep = rec.evaluate(ds.subset(test_idx), features=features)
         row = {k: rep.evaluations[k].accuracy for k in ANSWERS}
-        row.update({f"au_{kind}_{roi}": rep.roi_accuracy[kind][roi] for kind in ("distances", "angles") for roi in ("roi1", "roi2")})
+        row.update({f"au_{kind}_{roi}": acc for kind, per_roi in rep.roi_accuracy.items() for roi, acc in per_roi.items()})
         rows.append(row)
         print(f"  seed {seed}: " + ", ".join(f"{k} {row[k]:.2%}" for k in ANSWERS), flush=True)
     keys = rows[0].keys()
@@ -70,9 +71,12 @@ def leave_one_person_out(ds, features, rec: Recognizer) -> dict:
         rep = rec.evaluate(ds.subset(test), features=features)
         for k in ANSWERS:
             hits[k] += rep.evaluations[k].accuracy * len(test)
+        for kind, per_roi in rep.roi_accuracy.items():
+            for roi, acc in per_roi.items():
+                hits[f"au_{kind}_{roi}"] = hits.get(f"au_{kind}_{roi}", 0) + acc * len(test)
         n += len(test)
         print(f"  {i + 1}/{len(persons)} {person}: " + ", ".join(f"{k} {rep.evaluations[k].accuracy:.0%}" for k in ANSWERS), flush=True)
-    return {k: hits[k] / n for k in ANSWERS} | {"persons": len(persons), "images": n}
+    return {k: v / n for k, v in hits.items()} | {"persons": len(persons), "images": n}
 
 
 def london(model_path: Path) -> dict | None:
@@ -86,6 +90,7 @@ def london(model_path: Path) -> dict | None:
              [(p, "happy") for p in sorted((root / "smiling").glob("*.jpg"))]
     seven = {k: 0 for k in ANSWERS}
     two = {k: 0 for k in ANSWERS}
+    au = {}  # AU accuracy per kind and ROI: the codes of Table 5.3 of the posed emotion
     failed, predicted = [], {}
     for path, label in images:
         try:
@@ -99,10 +104,15 @@ def london(model_path: Path) -> dict | None:
             seven[k] += r.emotions[k] == label
             s = r.scores[k]["emotion"]
             two[k] += (s["happy"] > s["neutral"]) == (label == "happy")
+        for kind, codes in r.au_codes.items():
+            for roi, code in codes.items():
+                right = code == (ROI1_CODES if roi == "roi1" else ROI2_CODES)[label]
+                au[f"{kind}_{roi}"] = au.get(f"{kind}_{roi}", 0) + right
         predicted.setdefault(label, []).append(r.emotion)
     n = len(images)
     return {"model": model_path.name, "emotion_stage": stage, "images": n, "failed": failed,
             "seven_class": {k: v / n for k, v in seven.items()}, "neutral_vs_happy": {k: v / n for k, v in two.items()},
+            "au_accuracy": {k: v / n for k, v in au.items()},
             "predicted": {lab: {e: v.count(e) for e in sorted(set(v))} for lab, v in predicted.items()},
             "published": published_key(stage)}
 
@@ -141,6 +151,7 @@ def main() -> int:
                 print(f"\n== {points}: leave-one-person-out ==", flush=True)
                 res["lopo"] = leave_one_person_out(ds, features, rec)
                 print("  pooled: " + ", ".join(f"{k} {res['lopo'][k]:.2%}" for k in ANSWERS))
+                print("  AU accuracy: " + ", ".join(f"{k[3:]} {v:.2%}" for k, v in res["lopo"].items() if k.startswith("au_")))
             out[points] = res
     else:
         print(f"taiwanese: skipped, {root} not found (research-only data, not shipped)")
@@ -154,6 +165,7 @@ def main() -> int:
         for k in ANSWERS:
             if k in res["seven_class"]:
                 print(f"    {k:10s} 7-class {res['seven_class'][k]:.1%}, neutral-vs-happy {res['neutral_vs_happy'][k]:.1%}")
+        print("    AU accuracy: " + ", ".join(f"{k} {v:.1%}" for k, v in res["au_accuracy"].items()))
         print(f"    published answer per posed label: {res['predicted']}")
         out.setdefault("london", {})[res["model"]] = res
     if args.json:

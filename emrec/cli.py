@@ -92,8 +92,11 @@ def cmd_recognize(args) -> int:
                 print(f"{path} face {i} {face.face['box']}: {_face_line(face, result.emotion_stage)}")
         else:
             print(f"{path}: {_face_line(result, result.emotion_stage)} {result.timings_ms['total']:.1f} ms")
-            d = result.au_codes["distances"]
-            log.info("  AUs by distances: ROI1 %s; ROI2 %s", facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
+            for kind in ("distances", "regional"):
+                if kind in result.au_codes:
+                    d = result.au_codes[kind]
+                    log.info("  AUs %s: ROI1 %s; ROI2 %s", "by distances" if kind == "distances" else "of the regions",
+                             facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
             log.info("  face %s of %d found; wrinkles %s", result.face["box"], result.faces_found, result.wrinkles)
             log.info("  emotion by stage (%s shown): %s", result.emotion_stage, result.emotions)
     return 1 if failed == len(images) + empty_folders else 0
@@ -165,7 +168,8 @@ def _print_error(path: str, exc: StepError, as_json: bool) -> None:
 def _face_line(face, stage: str = "thesis") -> str:
     """'happy (angles: happy) AU codes ROI1 ... ROI2 ...' of a Result or FaceResult, or its error.
 
-    The AU codes are the thesis's ROI SVMs' (by distances, then by angles). Where the published
+    The AU codes are the thesis's ROI SVMs' (by distances, then by angles), then the regional
+    stage's where the model has it (emrec.regional: "regional: 6, 1225"). Where the published
     emotion is another stage's (stage), the line says so and gives the emotion the thesis's SVMs
     read from those AU codes, so that an answer and AU codes that disagree are not taken for one
     reading ('happy (single stage; thesis: angry, angles: happy) AU codes ...').
@@ -174,8 +178,10 @@ def _face_line(face, stage: str = "thesis") -> str:
         return f"error: {face.error['step']} failed: {face.error['reason']}"
     d, a = face.au_codes["distances"], face.au_codes["angles"]
     which = "" if stage == "thesis" else f"{stage} stage; thesis: {face.emotions['distances']}, "
+    r = face.au_codes.get("regional")
+    regional = f"; regional: {r['roi1']}, {r['roi2']}" if r else ""
     return (f"{face.emotion} ({which}angles: {face.emotion_by_angles}) "
-            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']})")
+            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}{regional})")
 
 
 def _print_unlabelled(ds) -> None:
@@ -241,6 +247,9 @@ def cmd_evaluate(args) -> int:
             print(f"AU accuracy by {kind}: ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
         else:
             print(format_report(ev, title=f"Emotion by the {kind} stage{mark}") + "\n")
+    if "regional" in report.roi_accuracy:
+        roi = report.roi_accuracy["regional"]
+        print(f"AU accuracy of the regional stage (emrec.regional): ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
     answer = report.evaluations[published]
     print(f"evaluated {report.n_images} images in {report.seconds:.1f} s "
           f"({report.seconds / max(report.n_images, 1):.3f} s per image); the model's answer "

@@ -86,8 +86,8 @@ def single_blocks(n_points: int) -> tuple[str, ...]:
     return tuple(b for b in SINGLE_BLOCKS if n_points == 68 or b not in LANDMARK_BLOCKS)
 
 
-def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None) -> list[np.ndarray]:
-    """The named blocks of one face, in order; the two jet blocks in one Gabor pass."""
+def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None = None) -> list[np.ndarray]:
+    """The named blocks of one face, in order (single_vector's parts); the two jet blocks in one Gabor pass."""
     jet_blocks = [b for b in blocks if b in ("gabor", "wrinkle_jets")]
     done: dict[str, np.ndarray] = {}
     if jet_blocks:
@@ -109,7 +109,7 @@ def _block_vectors(face: CanonicalFace, blocks: tuple[str, ...], template: np.nd
 def single_vector(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndarray | None = None) -> np.ndarray:
     """The single-phase classifier's input: the named blocks in order (see canonical.py); template:
     the shape the shape-free face is warped onto (the trained stage's, see train_single)."""
-    return np.concatenate(_block_vectors(face, blocks, template))
+    return np.concatenate(single_parts(face, blocks, template))
 
 
 def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> StandardScaler:
@@ -120,26 +120,38 @@ def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> Stan
     return scaler
 
 
-def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True,
-                 blocks: tuple[str, ...] | None = None, template: np.ndarray | None = None) -> TrainedSVM:
-    """The single-phase classifier on the feature blocks (default: single_blocks of the faces' point
-    count, which the model's metadata "single_features" names): block-scaled features, a linear SVM
-    with balanced class weights (neutral is the rarest class of the taiwanese set, 6%, and the
-    commonest face a robot sees). template: the shape of the shape-free face, which the model's
-    metadata "single_template" keeps (see single_template)."""
-    blocks = single_blocks(len(faces[0].points)) if blocks is None else blocks
+def single_table(faces: list[CanonicalFace], blocks: tuple[str, ...], template: np.ndarray | None = None,
+                 *, mirrored: bool = True) -> list[np.ndarray]:
+    """The training table of the single-phase features: one (faces, values) matrix per block, the
+    faces followed by their mirror images where mirrored (labels: the faces' labels twice)."""
     if mirrored:
         faces = list(faces) + [f.mirrored() for f in faces]
-        y = np.concatenate([y, y])
-    per_face = [_block_vectors(f, blocks, template) for f in faces]
-    parts = [np.vstack([v[k] for v in per_face]) for k in range(len(blocks))]
-    X, yy = np.hstack(parts), np.asarray(y)
+    per_face = [single_parts(f, blocks, template) for f in faces]
+    return [np.vstack([v[k] for v in per_face]) for k in range(len(blocks))]
+
+
+def fit_blocks(parts: list[np.ndarray], blocks: tuple[str, ...], y: np.ndarray, what: str = "") -> TrainedSVM:
+    """A linear SVM on block-scaled features (one matrix per block of SINGLE_BLOCKS, each given its
+    weight), with balanced class weights (neutral is the rarest class of the taiwanese set, 6%,
+    and the commonest face a robot sees) and the fixed SINGLE_C."""
+    X = np.hstack(parts)
     scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
     # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.
     svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000, random_state=0)
-    svm.fit(scaler.transform(X), yy)
-    how = "fixed C, linear SVM, balanced classes" + (", with mirrored faces" if mirrored else "")
-    return TrainedSVM(Pipeline([("scale", scaler), ("svm", svm)]), SINGLE_C, 0.0, how, None)
+    svm.fit(scaler.transform(X), np.asarray(y))
+    return TrainedSVM(Pipeline([("scale", scaler), ("svm", svm)]), SINGLE_C, 0.0,
+                      "fixed C, linear SVM, balanced classes" + what, None)
+
+
+def train_single(faces: list[CanonicalFace], y: np.ndarray, *, mirrored: bool = True,
+                 blocks: tuple[str, ...] | None = None, template: np.ndarray | None = None) -> TrainedSVM:
+    """The single-phase classifier (fit_blocks) on the feature blocks (default: single_blocks of the
+    faces' point count, which the model's metadata "single_features" names). template: the shape
+    of the shape-free face, which the model's metadata "single_template" keeps (see single_template)."""
+    blocks = single_blocks(len(faces[0].points)) if blocks is None else blocks
+    parts = single_table(faces, blocks, template, mirrored=mirrored)
+    y = np.concatenate([y, y]) if mirrored else np.asarray(y)
+    return fit_blocks(parts, blocks, y, ", with mirrored faces" if mirrored else "")
 
 
 def single_template(faces: list[CanonicalFace], blocks: tuple[str, ...]) -> np.ndarray | None:

@@ -30,6 +30,7 @@ from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
 from .canonical import canonical_face
 from . import emotion as emotion_stages
+from . import regional
 from .parameters import PARAMETER_TYPES, ROIS, Parameters, extract_parameters
 from .points import POINT_IDS, FeaturePoints, contour_points
 
@@ -524,6 +525,14 @@ class Recognizer:
         template = md.get("single_template")
         self._single_input = (tuple(md.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR),
                               None if template is None else np.asarray(template, np.float64))
+        # The regional AU stage's columns of the single stage's features, by the regions the model
+        # was trained with (its metadata), not by this emrec's definitions.
+        regions = md.get("regional_regions") or {}
+        try:
+            self._regional_columns = {roi: regional.region_columns(self._single_input[0], regions[roi])
+                                      for roi in ROIS if f"{roi}_regional" in (model.svms if model else {})}
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ModelError(f"the model's regional AU stage names no region it can read ({exc!r})") from None
 
     def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
         """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.
@@ -567,14 +576,24 @@ class Recognizer:
                 scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         single_blocks, template = self._single_input
+        parts = None  # the single stage's features, which the regional AU stage reads too
+        if parameters.canonical is not None and ("single" in model.svms or self._regional_columns):
+            parts = emotion_stages.single_parts(parameters.canonical, single_blocks, template)
         inputs = {"fusion": lambda: emotion_stages.fusion_vector(raw, emotion_stages.wrinkle_states(parameters)),
-                  "single": lambda: emotion_stages.single_vector(parameters.canonical, single_blocks, template)[None, :]}
+                  "single": lambda: np.concatenate(parts)[None, :]}
         for stage, make_input in inputs.items():
-            if stage in model.svms and (stage != "single" or parameters.canonical is not None):
+            if stage in model.svms and (stage != "single" or parts is not None):
                 svm = model.svms[stage]
                 label, values = svm.predict_with_scores(make_input())
                 emotions[stage] = str(label[0])
                 scores[stage] = {"emotion": {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}}
+        if parts is not None and self._regional_columns:
+            au_codes["regional"], scores["regional"] = {}, {}
+            for roi, columns in self._regional_columns.items():
+                svm = model.svms[f"{roi}_regional"]
+                label, values = svm.predict_with_scores(regional.regional_vector(parts, columns)[None, :])
+                au_codes["regional"][roi] = int(label[0])
+                scores["regional"][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
         key = emotion_stages.published_key(self.emotion_stage)
         if key not in emotions:
             raise ModelError(f"the model gives no {self.emotion_stage!r} emotion for this face")
@@ -703,11 +722,13 @@ class Recognizer:
         fixed_parameters : skip the grid search: True uses the thesis's Table 6.5 values, a dict
             {svm name: (C, gamma)} the given ones (SVMs it doesn't name are searched).
         features : precomputed {path: Parameters} (e.g. cached by an experiment); others are extracted.
-        stages : the emotion stages to train beside the thesis's ("fusion", "single").
+        stages : the emotion stages to train beside the thesis's ("fusion", "single"); with
+            "single" comes the regional AU stage (emrec.regional), which reads its features.
         emotion_stage : the stage whose answer is the model's Result.emotion.
         progress : wraps the images as their features are extracted (e.g. tqdm); fit_progress
             wraps the names of the model's parts as each is fitted in turn (the four ROI SVMs,
-            the emotion SVM, then the stages): the grid searches take most of a training's time.
+            the emotion SVM, then the stages, "regional" last): the grid searches take most of a
+            training's time.
         Images where a step fails are left out of training and listed in the report.
         """
         t0 = time.perf_counter()
@@ -748,9 +769,11 @@ class Recognizer:
             raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
                              "without that stage have none")
         svms: dict[str, TrainedSVM] = {}
-        single_blocks, template = None, None
+        single_blocks, template, table, regions = None, None, None, None
         roi_svms = [f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS]
-        parts = [*roi_svms, "emotion", *(s for s in ("fusion", "single") if s in stages_wanted)]
+        # The regional AU stage reads the single stage's features, so it comes with that stage.
+        parts = [*roi_svms, "emotion", *(s for s in ("fusion", "single") if s in stages_wanted),
+                 *(["regional"] if "single" in stages_wanted else [])]
         for name in (fit_progress or iter)(parts):
             if name in roi_svms:
                 roi, kind = name.split("_")
@@ -765,11 +788,17 @@ class Recognizer:
                 svms[name] = self._fit(name, X, np.array(labels), None, min(folds, 7), seed, n_jobs, fixed_parameters)
             elif name == "fusion":
                 svms[name] = self._fit_fusion(svms, rows, emotions, groups, seed, scaled, averaged)
-            else:
+            elif name == "single":
                 faces = [p.canonical for _, p in rows]
                 single_blocks = emotion_stages.single_blocks(len(faces[0].points))
                 template = emotion_stages.single_template(faces, single_blocks)
-                svms[name] = emotion_stages.train_single(faces, emotions, blocks=single_blocks, template=template)
+                # The faces and their mirror images (emotion.single_table), the regional stage's too.
+                table = emotion_stages.single_table(faces, single_blocks, template)
+                table_emotions = np.concatenate([emotions, emotions])
+                svms[name] = emotion_stages.fit_blocks(table, single_blocks, table_emotions, ", with mirrored faces")
+            else:
+                regions = {roi: regional.region(len(faces[0].points), roi) for roi in ROIS}
+                svms.update(regional.train_regional(table, single_blocks, table_emotions, regions))
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,
@@ -781,6 +810,7 @@ class Recognizer:
             "emotion_stage": emotion_stage,
             "single_features": None if single_blocks is None else list(single_blocks),
             "single_template": None if template is None else template.tolist(),
+            "regional_regions": regions,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},
@@ -840,7 +870,9 @@ class Recognizer:
         model = self._require_model()
         answers = PARAMETER_TYPES + tuple(s for s in ("fusion", "single") if s in model.svms)
         truth, predicted = [], {k: [] for k in answers}
-        roi_hits = {k: {r: 0 for r in ROIS} for k in PARAMETER_TYPES}
+        # The AU codes' kinds: the thesis's ROI SVMs per parameter type, and the regional stage's.
+        au_kinds = PARAMETER_TYPES + (("regional",) if "roi1_regional" in model.svms else ())
+        roi_hits = {k: {r: 0 for r in ROIS} for k in au_kinds}
         failures = []
         for s in samples:
             p = features[s.path] if features and s.path in features else extracted[s]
@@ -853,12 +885,13 @@ class Recognizer:
             c = self.classify(p)
             for k in answers:
                 predicted[k].append(c.emotions.get(k, FAILED))
-            for k in PARAMETER_TYPES:
-                roi_hits[k]["roi1"] += c.au_codes[k]["roi1"] == facs.ROI1_CODES[s.emotion]
-                roi_hits[k]["roi2"] += c.au_codes[k]["roi2"] == facs.ROI2_CODES[s.emotion]
+            for k in au_kinds:
+                codes = c.au_codes.get(k, {})
+                roi_hits[k]["roi1"] += codes.get("roi1") == facs.ROI1_CODES[s.emotion]
+                roi_hits[k]["roi2"] += codes.get("roi2") == facs.ROI2_CODES[s.emotion]
         n = len(samples)
         evaluations = {k: evaluate(truth, predicted[k]) for k in answers}
-        roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in PARAMETER_TYPES}
+        roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in au_kinds}
         return EvaluationReport(evaluations, roi_accuracy, failures,
                                 [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
                                 round(time.perf_counter() - t0, 3), n)

@@ -144,6 +144,8 @@ def test_a_row_fills_every_column(schema, recognised):
     assert [row["face_x"], row["face_y"], row["face_w"], row["face_h"]] == result.face["box"]
     assert [row[f"x_{p}"] for p in POINT_IDS] == [result.points[p][0] for p in POINT_IDS]
     assert row["au_code_angles_roi2"] == result.au_codes["angles"]["roi2"]
+    assert row["au_code_regional_roi1"] == result.au_codes["regional"]["roi1"]
+    assert row["score_regional_roi2_1225"] == result.scores["regional"]["roi2"]["1225"]
     assert row["score_distances_emotion_happy"] == result.scores["distances"]["emotion"]["happy"]
     assert row["wrinkle_roi1"] == result.wrinkles["roi1"]
     assert row["distances_d01"] == result.distances["d01"] and "distances_wrinkle_roi1" not in row

@@ -61,9 +61,12 @@ def test_recognize_without_images_uses_the_shipped_sample():
     # The shipped model publishes the single-phase stage's emotion; the AU codes are the thesis's
     # SVMs', whose emotions the line names beside it.
     m = re.match(rf"{re.escape(sample)}: (\w+) \(single stage; thesis: (\w+), angles: (\w+)\) "
-                 rf"AU codes ROI1 \d+ ROI2 \d+ .* ms$", lines[0])
+                 rf"AU codes ROI1 \d+ ROI2 \d+ \(angles: \d+, \d+; regional: (\d+), (\d+)\) .* ms$", lines[0])
     assert m, lines[0]
-    assert all(g in EMOTIONS for g in m.groups())
+    assert all(g in EMOTIONS for g in m.groups()[:3])
+    # The regional stage's codes (emrec.regional) are the library's, Table 5.3 codes.
+    lib = Recognizer().recognize(sample)
+    assert (int(m[4]), int(m[5])) == (lib.au_codes["regional"]["roi1"], lib.au_codes["regional"]["roi2"])
     thesis = run("recognize", "--stage", "thesis")
     m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", thesis.stdout.strip())
     assert m and all(g in EMOTIONS for g in m.groups()), thesis.stdout
@@ -84,7 +87,8 @@ def test_recognize_json_of_the_sample():
     for key in ("emotion", "emotion_by_angles", "au_codes", "points", "wrinkles", "timings_ms"):
         assert key in r, key
     assert r["emotion"] in EMOTIONS and r["emotion_by_angles"] in EMOTIONS
-    assert set(r["au_codes"]) == {"distances", "angles"}
+    assert set(r["au_codes"]) == {"distances", "angles", "regional"}
+    assert set(r["aus"]["regional"]) == {"roi1", "roi2"}
     for codes in r["au_codes"].values():
         assert set(codes) == {"roi1", "roi2"} and all(isinstance(c, int) for c in codes.values())
     assert list(r["points"]) == list(POINT_IDS) and len(r["points"]) == 19
@@ -299,6 +303,7 @@ def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
     assert re.findall(r"^Emotion by .*\(the model's answer\)$", out, re.M) == ["Emotion by the single stage (the model's answer)"]
     single = accuracies[3][0]
     assert out.rstrip().endswith(f"the model's answer (single stage): accuracy {single}%"), out[-200:]
+    assert re.search(r"^AU accuracy of the regional stage \(emrec.regional\): ROI1 [\d.]+%, ROI2 [\d.]+%$", out, re.M), out
     thesis = run("evaluate", london_folder, "-q", "--stage", "thesis").stdout
     assert "Emotion by distances parameters (the thesis's stage) (the model's answer)" in thesis
 
@@ -310,7 +315,8 @@ def test_evaluate_json_and_plots(london_folder, tmp_path):
     report = json.loads(proc.stdout)
     assert report["n_images"] == 6
     assert set(report["accuracy"]) == {"distances", "angles", "fusion", "single"}
-    assert set(report["roi_accuracy"]) == {"distances", "angles"}  # the AUs come from the thesis's ROI SVMs
+    # The AUs of the thesis's ROI SVMs, per parameter type, and of the regional stage.
+    assert set(report["roi_accuracy"]) == {"distances", "angles", "regional"}
     for kind, acc in report["accuracy"].items():
         assert 0.0 <= acc <= 1.0
         for roi_acc in report["roi_accuracy"].get(kind, {}).values():

@@ -9,6 +9,7 @@ import pytest
 
 from emrec import EMOTIONS, Recognizer, load_dataset
 from emrec import emotion as emotion_stages
+from emrec import regional
 from emrec.acquisition import DetectorOptions
 from emrec.constants import MIN_FACE_SIZE
 from emrec.datasets import person_split
@@ -135,7 +136,7 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     assert report.n_images + report.n_failed == len(train)
     assert report.n_failed < 0.10 * len(train)  # no face, or feature points refused as implausible
     assert set(report.svms) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion",
-                                "fusion", "single"}
+                                "fusion", "single", "roi1_regional", "roi2_regional"}
     path = rec.model.save(tmp_path / "model.json")
     evaluation = Recognizer(path).evaluate(test)
     ev = evaluation.evaluations["distances"]
@@ -150,6 +151,9 @@ def test_train_and_evaluate_person_independent_on_taiwanese(taiwanese, tmp_path)
     assert set(evaluation.evaluations) == {"distances", "angles", "fusion", "single"}
     assert evaluation.evaluations["fusion"].accuracy > max(majority + 0.05, ev.accuracy - 0.03)
     assert evaluation.evaluations["single"].accuracy > ev.accuracy + 0.1
+    # The regional AU stage on the contour backend's 19 points: ahead of the thesis's ROI SVMs.
+    au = evaluation.roi_accuracy
+    assert all(au["regional"][roi] > au["distances"][roi] + 0.05 for roi in ("roi1", "roi2")), au
 
 
 def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
@@ -165,8 +169,9 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
             yield name
 
     rec.train(ds.subset(train_idx), grouped=True, folds=5, emotion_stage="single", fit_progress=fit_progress)
-    assert fitted == ["roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single"]
-    assert set(rec.model.svms) == set(fitted)
+    assert fitted == ["roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single",
+                      "regional"]
+    assert set(rec.model.svms) == set(fitted) - {"regional"} | {"roi1_regional", "roi2_regional"}
     path = rec.model.save(tmp_path / "model.json")
     trained = Recognizer(path)
     assert trained.emotion_stage == "single"
@@ -176,10 +181,19 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     # The fusion of the ROI SVMs' scores is ahead of the thesis's stage with these points (10 splits:
     # 52.3% against 44.3%).
     assert acc["fusion"] > acc["distances"] + 0.03, acc
+    # The regional stage's AU codes are right far more often than the thesis's ROI SVMs' (10
+    # splits, docs/accuracy.md: ~63% / ~59% against 44% / 44%).
+    au = report.roi_accuracy
+    for roi in ("roi1", "roi2"):
+        assert au["regional"][roi] > max(au["distances"][roi], au["angles"][roi]) + 0.08, au
     r = trained.recognize(FIXTURES / "london_002_happy.jpg")
     assert r.emotion == r.emotions["single"] and r.emotion_stage == "single"
     assert set(r.emotions) == {"distances", "angles", "fusion", "single"}
     assert max(r.scores["single"]["emotion"], key=r.scores["single"]["emotion"].get) == r.emotion
+    for roi, codes in (("roi1", ROI1_CODES), ("roi2", ROI2_CODES)):
+        code, scores = r.au_codes["regional"][roi], r.scores["regional"][roi]
+        assert code in codes.values() and max(scores, key=scores.get) == str(code)
+    assert trained.model.metadata["regional_regions"] == {roi: regional.region(68, roi) for roi in ("roi1", "roi2")}
     # Any stage can be asked for; the thesis's one publishes the emotion by distances.
     thesis = Recognizer(path, emotion_stage="thesis").recognize(FIXTURES / "london_002_happy.jpg")
     assert thesis.emotion == r.emotions["distances"]
@@ -196,9 +210,12 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
                                         blocks=emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)
     # Reproducible: liblinear's sample order is seeded.
     np.testing.assert_array_equal(before.svc.named_steps["svm"].coef_, again.svc.named_steps["svm"].coef_)
-    metadata = {k: v for k, v in trained.model.metadata.items() if k != "single_features"}
-    old_path = EmrecModel(dict(trained.model.svms, single=before), metadata).save(tmp_path / "old.json")
+    # (nor had it the regional AU stage, which reads the single stage's features).
+    metadata = {k: v for k, v in trained.model.metadata.items() if k not in ("single_features", "regional_regions")}
+    svms = {n: s for n, s in trained.model.svms.items() if not n.endswith("_regional")}
+    old_path = EmrecModel(dict(svms, single=before), metadata).save(tmp_path / "old.json")
     old = Recognizer(old_path).recognize(FIXTURES / "london_002_happy.jpg")
+    assert set(old.au_codes) == {"distances", "angles"}
     face = Recognizer(old_path).parameters(FIXTURES / "london_002_happy.jpg").canonical
     x = emotion_stages.single_vector(face, emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR)[None, :]
     assert old.emotions["single"] == before.svc.predict(x)[0]

@@ -201,7 +201,8 @@ def test_recognize_an_upload_returns_the_result_of_the_core(client, sample_bytes
     d = r.json()
     assert d["source"] == "sample_london_happy.jpg"
     assert d["emotion"] in EMOTIONS and d["emotion_by_angles"] in EMOTIONS
-    assert set(d["au_codes"]) == {"distances", "angles"} and set(d["au_codes"]["distances"]) == {"roi1", "roi2"}
+    assert set(d["au_codes"]) == {"distances", "angles", "regional"}  # the shipped model has the regional stage
+    assert all(set(codes) == {"roi1", "roi2"} for codes in d["au_codes"].values())
     assert set(d["points"]) == set(POINT_IDS)
     assert d["image_size"] == [800, 800]
     x, y, w, h = d["face"]["extended_box"]
@@ -211,6 +212,7 @@ def test_recognize_an_upload_returns_the_result_of_the_core(client, sample_bytes
     assert set(d["scores"]["distances"]["emotion"]) == set(EMOTIONS)
     assert d["timings_ms"]["total"] >= d["timings_ms"]["face_acquisition"] > 0
     assert "AU" not in d["au_descriptions"]["distances"]["roi1"] and d["au_descriptions"]["angles"]["roi2"]
+    assert set(d["au_descriptions"]["regional"]) == {"roi1", "roi2"}
     assert "step_images" not in d
 
 
@@ -521,17 +523,18 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
             break
         time.sleep(0.05)
     assert status["state"] == "done", status
-    # The phases in order; the images are counted as they are read, then the model's seven parts
+    # The phases in order; the images are counted as they are read, then the model's eight parts
     # as they are fitted (each count only grows); the finished job reports the images.
     assert [p for p, _, _ in seen] == sorted(p for p, _, _ in seen), seen
     assert all(d1 <= d2 for (p1, t1, d1), (p2, t2, d2) in zip(seen, seen[1:]) if (p1, t1) == (p2, t2)), seen
-    assert {t for _, t, _ in seen} <= {0, 21, 7}, seen
+    assert {t for _, t, _ in seen} <= {0, 21, 8}, seen
     assert status["progress"] == {"done": 21, "total": 21, "current": None}
     result = status["result"]
     # Some faces of the set lose a feature point; they are left out and listed, never dropped silently.
     assert result["n_images"] + result["n_failed"] == 21 and result["n_images"] >= 14 and result["seconds"] > 0
     assert len(result["failures"]) == result["n_failed"]
-    assert set(result["svms"]) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single"}
+    assert set(result["svms"]) == {"roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single",
+                                   "roi1_regional", "roi2_regional"}
     # Unasked, the training makes a model like the one served (the shipped landmark model), not
     # the thesis's contour one: retraining doesn't swap the system in use.
     assert (result["points"], result["align"], result["emotion_stage"]) == ("landmarks", True, "single")

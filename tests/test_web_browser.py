@@ -258,7 +258,9 @@ def test_detailed_view_shows_every_step_and_the_au_codes(page, sample_image):
     assert loaded == 13
     truth = Recognizer().recognize(sample_image)
     table = page.text_content("#au-table")
-    for kind in ("distances", "angles"):
+    assert set(truth.au_codes) == {"distances", "angles", "regional"}  # the shipped model has the regional stage
+    assert "by the region's appearance" in table
+    for kind in truth.au_codes:
         for roi in ("roi1", "roi2"):
             assert f"AU-code {truth.au_codes[kind][roi]}" in table
     for au in {a for kind in truth.to_dict()["aus"].values() for aus in kind.values() for a in aus}:

@@ -24,12 +24,15 @@ emotion                        string       the emotion of the model's emotion s
 emotion_stage                  string       that stage: thesis, fusion or single (emrec.emotion)
 emotion_{answer}               string       every answer: by distances, by angles (the thesis's stage),
                                             fusion, single; null where the model lacks that stage
-au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25
+au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25;
+                                            also au_code_regional_{roi}, the regional stage's
+                                            (emrec.regional), null where the model lacks it
 wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
 x_{pid}, y_{pid}               float64      the 19 feature points in input pixels
 {kind}_{name}                  float64      the parameters (Table 5.2, equation 5.2), raw face pixels / degrees
 score_{kind}_{svm}_{class}     float64      decision value per class of each SVM ({svm}: roi1, roi2, emotion)
 score_{stage}_emotion_{class}  float64      the fusion and single stages' score per emotion (where the model has them)
+score_regional_{roi}_{class}   float64      the regional stage's score per AU code (where the model has it)
 time_{stage}_ms                float64      milliseconds per stage of the whole image, every face's summed
                                             (Result.timings_ms), on the face 0 row; null on the others
 =============================  ===========  ==============================================================
@@ -60,6 +63,8 @@ SCORE_SVMS = (*ROIS, "emotion")
 STAGES_BEYOND = tuple(s for s in EMOTION_STAGES if s != "thesis")
 #: The answers of Result.emotions: by distances and by angles (the thesis's stage), then the others.
 EMOTION_ANSWERS = (*PARAMETER_TYPES, *STAGES_BEYOND)
+#: The kinds of Result.au_codes: the thesis's ROI SVMs per parameter type, the regional stage's.
+AU_KINDS = (*PARAMETER_TYPES, "regional")
 
 #: Error step of a file whose recognition raised something other than a StepError (a bug, a
 #: library failure): it still becomes a row, never a stopped batch.
@@ -82,7 +87,7 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     ("emotion", pa.string()),
     ("emotion_stage", pa.string()),
     *((f"emotion_{answer}", pa.string()) for answer in EMOTION_ANSWERS),
-    *((f"au_code_{kind}_{roi}", pa.int64()) for kind in PARAMETER_TYPES for roi in ROIS),
+    *((f"au_code_{kind}_{roi}", pa.int64()) for kind in AU_KINDS for roi in ROIS),
     *((f"wrinkle_{roi}", pa.int8()) for roi in ROIS),
     *((f"{axis}_{pid}", pa.float64()) for pid in POINT_IDS for axis in ("x", "y")),
 )
@@ -105,6 +110,8 @@ def score_classes(model) -> dict[str, dict[str, list[str]]]:
     for stage in STAGES_BEYOND:
         if stage in model.svms:
             out[stage] = {"emotion": [str(c) for c in model.svms[stage].classes]}
+    if "roi1_regional" in model.svms:
+        out["regional"] = {roi: [str(c) for c in model.svms[f"{roi}_regional"].classes] for roi in ROIS}
     return out
 
 

@@ -13,6 +13,8 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     angry: "#c62828", disgusted: "#5b8c2a", neutral: "#6d6d6d",
   };
   const KINDS = { distances: "distance parameters", angles: "angle parameters" };
+  const AU_KIND_NAMES = { distances: "by distance parameters", angles: "by angle parameters",
+                          regional: "by the region's appearance (regional stage)" };
   // What an evaluation reports, in this order: the thesis's two answers (its Evaluation view),
   // then the stages beyond the thesis the model has; each with its ROC mark.
   const EVALUATED = { ...KINDS, fusion: STAGE_NAMES.fusion, single: STAGE_NAMES.single };
@@ -266,9 +268,15 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     tbody.replaceChildren();
     show($("au-table"), Boolean(result.au_codes));
     if (result.au_codes) {
+      // The thesis's ROI SVMs by each parameter type, then the regional stage where the model has it.
+      const kinds = Object.keys(KINDS).concat(result.au_codes.regional ? ["regional"] : []);
+      $("au-table").querySelector("thead").replaceChildren(el("tr", {},
+        el("th", { scope: "col" }, "Region"),
+        ...kinds.map((kind) => el("th", { scope: "col" }, AU_KIND_NAMES[kind])),
+        el("th", { scope: "col" }, "wrinkles")));
       for (const [roi, label] of [["roi1", "ROI1 (brows, eyes)"], ["roi2", "ROI2 (nose, mouth)"]]) {
         const row = el("tr", {}, el("th", { scope: "row" }, label));
-        for (const kind of Object.keys(KINDS)) {
+        for (const kind of kinds) {
           const code = result.au_codes[kind][roi];
           const aus = result.aus[kind][roi];
           const names = aus.length
