@@ -10,8 +10,8 @@ wrinkle zones. Where the single stage answers the emotion, these are the Action 
 reads as the reason ("why"): on taiwanese the regional codes are right on 63% (ROI1) and 59%
 (ROI2) of the faces of unseen persons, the thesis's ROI SVMs on 44% (docs/accuracy.md).
 
-The features are the single stage's, column subsets of one vector: the regional codes cost two
-dot products more per face, nothing else.
+The features are the single stage's, column subsets of the parts it has made already: the
+regional codes cost two linear SVMs more per face (0.1-0.35 ms, README "Measured").
 """
 
 from __future__ import annotations

@@ -231,6 +231,11 @@ def test_overview_upload_the_sample_and_see_the_emotion(page, sample_image, brow
     expect(page.locator("#emotion")).to_have_text(truth.emotion)
     expect(page.locator("#emotion-distances")).to_have_text(truth.emotions["distances"])
     expect(page.locator("#emotion-angles")).to_have_text(truth.emotion_by_angles)
+    # Why: the regional stage's AUs of both regions, named (the sample smiles: AU12 in ROI2).
+    aus = truth.to_dict()["aus"]["regional"]
+    shown = page.text_content("#aus-regional")
+    assert 12 in aus["roi2"] and "AU12 Lip corner puller" in shown
+    assert all(f"AU{a} {AU_NAMES[a]}" in shown for roi in ("roi1", "roi2") for a in aus[roi]), shown
     assert re.fullmatch(r"\d+\.\d ms \(round trip \d+ ms\)", page.text_content("#computation-time"))
     # The face box and the 19 points drawn over the image, in its pixel coordinates.
     assert page.get_attribute("#overlay", "viewBox") == "0 0 800 800"

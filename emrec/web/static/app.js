@@ -238,6 +238,15 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       $("emotion-label").textContent = `Emotion (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage})`;
       $("emotion-distances").textContent = (result.emotions && result.emotions.distances) || result.emotion;
       $("emotion-angles").textContent = result.emotion_by_angles;
+      // Why: the AUs the regional stage reads in each region, where the model has that stage.
+      const regional = result.aus && result.aus.regional;
+      show($("aus-figure"), Boolean(regional));
+      if (regional) {
+        $("aus-regional").textContent = ["roi1", "roi2"]
+          .map((roi) => regional[roi].map((a) => `AU${a} ${config.au_names[String(a)] || ""}`).join(", ") ||
+                        (roi === "roi1" ? "brows and eyes relaxed" : "nose and mouth relaxed"))
+          .join("; ");
+      }
       $("computation-time").textContent =
         `${result.timings_ms.total.toFixed(1)} ms (round trip ${roundTrip.toFixed(0)} ms)`;
       show($("overview-result"), true);
