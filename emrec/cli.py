@@ -272,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--steps", metavar="DIR", help="write the image of every step to DIR/<image name>/ "
                                                   "(an image found in a folder: DIR/<folder>/<its path there>/)")
     r.add_argument("--annotate", metavar="DIR",
-                   help="write each input with its faces' boxes, points and emotions drawn to DIR/<image name>.png "
+                   help="write each input with its faces' boxes, points, emotions and AUs drawn to DIR/<image name>.png "
                         "(named as by --steps)")
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")

@@ -134,12 +134,24 @@ def emotion_label(message: dict) -> str:
     return f"{message['emotion']} ({detail})"
 
 
+def au_label(message: dict) -> str | None:
+    """The closest face's Action Units by the regional stage, for the line under its box
+    ('AU6+12+25', 'no AU' for a relaxed face), or None where the model has no regional stage."""
+    regional = (message.get("aus") or {}).get("regional")
+    if not regional:
+        return None
+    aus = sorted({a for roi in ("roi1", "roi2") for a in regional.get(roi, [])})
+    return "AU" + "+".join(str(a) for a in aus) if aus else "no AU"
+
+
 def annotate(image: np.ndarray, message: dict) -> np.ndarray:
     """The input with the face box, the feature points and the emotion (or the error) drawn on it;
     the other faces found as blue boxes with their emotion (or the step that failed).
 
     message: Result.to_dict() with "ok": True, or {"ok": False, "error": StepError.to_dict()}
     (the ROS node's emrec/result message is one; `emrec recognize --annotate` draws the same).
+    Under the closest face's box, its Action Units by the regional stage where the model has it
+    (au_label): the reason of the answer.
     """
     out = to_bgr8(image).copy()
     t = max(1, out.shape[1] // 400)
@@ -157,6 +169,12 @@ def annotate(image: np.ndarray, message: dict) -> np.ndarray:
             cv2.circle(out, (int(round(px)), int(round(py))), 2 * t + 1, (0, 0, 255), -1)
         text = emotion_label(message)
         where, colour = _inside(out, text, scale, 4 * t, (x, max(y - 8 * t, 20 * t))), (0, 200, 0)
+        aus = au_label(message)
+        if aus:  # below the box, or inside its bottom where the box reaches the image's bottom
+            below = min(y + h + 26 * t, out.shape[0] - 6 * t)
+            at = _inside(out, aus, scale * 0.8, 4 * t, (x, below))
+            cv2.putText(out, aus, at, cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, (0, 0, 0), 4 * t, cv2.LINE_AA)
+            cv2.putText(out, aus, at, cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, colour, t, cv2.LINE_AA)
     else:
         err = message["error"]
         text, where, colour = f"{err['step']} failed: {err['reason']}", (8 * t, 24 * t), (0, 0, 255)

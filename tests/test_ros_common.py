@@ -384,6 +384,21 @@ def test_the_annotated_image_outlines_the_other_faces(recognizer, paste_faces):
     assert np.array_equal(both[:, :560], one[:, :560])  # the closest face's drawing is the same
 
 
+def test_the_annotated_image_names_the_regional_aus_under_the_box(recognizer, sample_image):
+    """The reason of the answer on the image: the regional stage's AUs under the closest face's box;
+    a model without that stage draws no such line."""
+    image = read_image(sample_image)
+    message = common.result_message(recognizer.recognize(image), kind="image", source="/cam")
+    aus = sorted({a for roi in ("roi1", "roi2") for a in message["aus"]["regional"][roi]})
+    assert steps.au_label(message) == ("AU" + "+".join(map(str, aus)) if aus else "no AU")
+    without = dict(message, aus={k: v for k, v in message["aus"].items() if k != "regional"})
+    assert steps.au_label(without) is None
+    drawn, plain = steps.annotate(image, message), steps.annotate(image, without)
+    x, y, w, h = message["face"]["box"]
+    differs = np.argwhere((drawn != plain).any(axis=2))
+    assert len(differs) and (differs[:, 0] > y + h).all(), "only the line under the box differs"
+
+
 @pytest.fixture()
 def bad_inputs(tmp_path):
     (tmp_path / "notes.jpg").write_text("not an image")
