@@ -34,7 +34,7 @@ from emrec import Recognizer, load_dataset
 from emrec.datasets import person_split
 from emrec.emotion import published_key
 from emrec.errors import StepError
-from emrec.facs import ROI1_CODES, ROI2_CODES
+from emrec.facs import ROI_CODES
 from emrec.recognizer import default_model_path
 
 REPO = Path(__file__).resolve().parents[1]
@@ -106,8 +106,7 @@ def london(model_path: Path) -> dict | None:
             two[k] += (s["happy"] > s["neutral"]) == (label == "happy")
         for kind, codes in r.au_codes.items():
             for roi, code in codes.items():
-                right = code == (ROI1_CODES if roi == "roi1" else ROI2_CODES)[label]
-                au[f"{kind}_{roi}"] = au.get(f"{kind}_{roi}", 0) + right
+                au[f"{kind}_{roi}"] = au.get(f"{kind}_{roi}", 0) + (code == ROI_CODES[roi][label])
         predicted.setdefault(label, []).append(r.emotion)
     n = len(images)
     return {"model": model_path.name, "emotion_stage": stage, "images": n, "failed": failed,

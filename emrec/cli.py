@@ -107,8 +107,8 @@ def _image_inputs(inputs: list[str], as_json: bool) -> tuple[list[tuple[str, str
     as given (its name without the extension), a folder as the image files below it (sorted,
     hidden ones skipped; named by their path from the folder, folder/sub/name, so that files of the
     same name in two sub-folders stay apart); a name given twice is made distinct (_unique_names).
-    A folder holding none gets its error line here; the
-    count of such folders, which count as failed inputs, comes second."""
+    A folder holding none gets its error line here; the count of such folders, which count as
+    failed inputs, comes second."""
     images: list[tuple[str, str]] = []
     empty = 0
     for item in inputs:

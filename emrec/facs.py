@@ -50,6 +50,9 @@ ROI2_CODES: dict[str, int] = {
     "disgusted": 91025,
 }
 
+#: Both tables by ROI name (parameters.ROIS): the AU code an ROI's SVMs learn for each emotion.
+ROI_CODES: dict[str, dict[str, int]] = {"roi1": ROI1_CODES, "roi2": ROI2_CODES}
+
 #: The single AUs behind each code, so that 1225 reads as (12, 25) and not (1, 2, 25).
 CODE_AUS: dict[int, tuple[int, ...]] = {
     0: (),

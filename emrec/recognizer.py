@@ -777,7 +777,7 @@ class Recognizer:
         for name in (fit_progress or iter)(parts):
             if name in roi_svms:
                 roi, kind = name.split("_")
-                codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
+                codes = facs.ROI_CODES[roi]
                 X = np.vstack([p.vector(kind, roi, scaled=scaled, averaged=averaged) for _, p in rows])
                 y = np.array([codes[e] for e in emotions])
                 svms[name] = self._fit(name, X, y, groups, folds, seed, n_jobs, fixed_parameters)
@@ -827,7 +827,7 @@ class Recognizer:
         held_out = {}
         for name in emotion_stages.FUSED_SVMS:
             roi, kind = name.split("_")
-            codes = facs.ROI1_CODES if roi == "roi1" else facs.ROI2_CODES
+            codes = facs.ROI_CODES[roi]
             X = np.vstack([p.vector(kind, roi, scaled=scaled, averaged=averaged) for _, p in rows])
             y = np.array([codes[e] for e in emotions])
             try:
@@ -886,9 +886,8 @@ class Recognizer:
             for k in answers:
                 predicted[k].append(c.emotions.get(k, FAILED))
             for k in au_kinds:
-                codes = c.au_codes.get(k, {})
-                roi_hits[k]["roi1"] += codes.get("roi1") == facs.ROI1_CODES[s.emotion]
-                roi_hits[k]["roi2"] += codes.get("roi2") == facs.ROI2_CODES[s.emotion]
+                for roi in ROIS:
+                    roi_hits[k][roi] += c.au_codes.get(k, {}).get(roi) == facs.ROI_CODES[roi][s.emotion]
         n = len(samples)
         evaluations = {k: evaluate(truth, predicted[k]) for k in answers}
         roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in au_kinds}

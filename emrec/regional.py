@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from .canonical import CANONICAL_SIZE, HOG
+from .canonical import CANONICAL_SIZE, GABOR, HOG
 from .classifier import TrainedSVM
 from .emotion import fit_blocks
-from .facs import ROI1_CODES, ROI2_CODES
+from .facs import ROI_CODES
 from .parameters import ROIS
 from .points import POINT_IDS, ROI1_POINTS
 
@@ -45,9 +45,9 @@ REGION_WRINKLE_ZONES = {"roi1": (0, 1, 2, 3, 6, 7, 8, 9, 10, 13, 14, 15), "roi2"
 #: against a split without overlap (rows 0-6 / 7-14): 63.2% / 59.1% against 61.0% / 58.7%.
 REGION_HOG_ROWS = {"roi1": tuple(range(0, 8)), "roi2": tuple(range(6, 15))}
 
-_GABOR_VALUES = 40  # per point: canonical.GABOR's 5 wavelengths x 8 orientations
+_GABOR_VALUES = len(GABOR["wavelengths"]) * GABOR["orientations"]  # per point: 5 x 8
 _HOG_BLOCKS = (CANONICAL_SIZE - HOG["block_size"][0]) // HOG["block_stride"][0] + 1  # 15 per row and column
-_HOG_VALUES = 36  # per block: 2 x 2 cells x 9 orientations
+_HOG_VALUES = (HOG["block_size"][0] // HOG["cell_size"][0]) ** 2 * HOG["nbins"]  # per block: 2 x 2 cells x 9
 
 
 def region(n_points: int, roi: str) -> dict[str, list[int]]:
@@ -91,7 +91,7 @@ def train_regional(parts: list[np.ndarray], blocks: tuple[str, ...], emotions: n
     code of the face's emotion (Table 5.3, the thesis's labelling of its ROI SVMs' training faces)."""
     out = {}
     for roi in ROIS:
-        codes = ROI1_CODES if roi == "roi1" else ROI2_CODES
+        codes = ROI_CODES[roi]
         columns = region_columns(blocks, regions[roi])
         what = f", the {roi.upper()} region's features, with mirrored faces"
         out[f"{roi}_regional"] = fit_blocks([p[:, c] for p, c in zip(parts, columns)], blocks,

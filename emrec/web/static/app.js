@@ -243,7 +243,7 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       show($("aus-figure"), Boolean(regional));
       if (regional) {
         $("aus-regional").textContent = ["roi1", "roi2"]
-          .map((roi) => regional[roi].map((a) => `AU${a} ${config.au_names[String(a)] || ""}`).join(", ") ||
+          .map((roi) => regional[roi].map(auName).join(", ") ||
                         (roi === "roi1" ? "brows and eyes relaxed" : "nose and mouth relaxed"))
           .join("; ");
       }
@@ -269,6 +269,11 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
 
   // ------------------------------------------------------------------ 2. detailed view
 
+  /** "AU12 Lip corner puller": an Action Unit with its name (appendix A). */
+  function auName(au) {
+    return `AU${au} ${config.au_names[String(au)] || ""}`;
+  }
+
   function renderDetailed(result, error) {
     show($("detailed-empty"), false);
     show($("detailed-content"), true);
@@ -289,7 +294,7 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
           const code = result.au_codes[kind][roi];
           const aus = result.aus[kind][roi];
           const names = aus.length
-            ? aus.map((a) => `AU${a} ${config.au_names[String(a)] || ""}`).join(", ")
+            ? aus.map(auName).join(", ")
             : "no AU (relaxed face)";
           row.append(el("td", {}, el("span", { class: "code" }, `AU-code ${code}`), el("br"), el("span", { class: "aus" }, names)));
         }
