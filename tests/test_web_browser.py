@@ -369,6 +369,10 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
         "Accuracy, single-phase classifier (the model's answer)"], figures
     for kind in ("distances", "angles", "fusion", "single"):
         assert re.fullmatch(r"\d+\.\d\d %", page.text_content(f"#accuracy-{kind}"))
+    # The AU accuracy per ROI: the thesis's ROI SVMs by each parameter type, the regional stage.
+    for kind in ("distances", "angles", "regional"):
+        assert re.fullmatch(r"\d+\.\d\d % / \d+\.\d\d %", page.text_content(f"#au-accuracy-{kind}"))
+    expect(result).to_contain_text("AU accuracy ROI1 / ROI2, by the region's appearance (regional stage)")
     tables = page.locator("table.confusion")
     expect(tables).to_have_count(4)
     for i, label in enumerate(labels):

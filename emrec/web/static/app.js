@@ -479,7 +479,12 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     $("evaluation-figures").replaceChildren(
       el("div", {}, el("dt", {}, "Number of images"), el("dd", {}, r.n_images)),
       el("div", {}, el("dt", {}, "Computation time"), el("dd", {}, seconds(r.seconds))),
-      ...kinds.map((k) => el("div", {}, el("dt", {}, `Accuracy, ${label(k)}`), el("dd", { id: `accuracy-${k}` }, percent(r.accuracy[k])))));
+      ...kinds.map((k) => el("div", {}, el("dt", {}, `Accuracy, ${label(k)}`), el("dd", { id: `accuracy-${k}` }, percent(r.accuracy[k])))),
+      // The AU accuracy per ROI (the share of faces given their emotion's code of Table 5.3): the
+      // thesis's ROI SVMs by each parameter type, and the regional stage where the model has it.
+      ...Object.keys(AU_KIND_NAMES).filter((k) => r.roi_accuracy[k]).map((k) => el("div", {},
+        el("dt", {}, `AU accuracy ROI1 / ROI2, ${AU_KIND_NAMES[k]}`),
+        el("dd", { id: `au-accuracy-${k}` }, `${percent(r.roi_accuracy[k].roi1)} / ${percent(r.roi_accuracy[k].roi2)}`))));
     const matrices = $("confusion-matrices");
     matrices.replaceChildren();
     for (const k of kinds) matrices.append(confusionTable(r.evaluations[k], label(k)));
