@@ -80,9 +80,10 @@ class Analysis:
 class Classification:
     """What the SVMs made of one face's parameters, per parameter type."""
 
-    au_codes: dict[str, dict[str, int]]  # {type: {roi: code}}
+    au_codes: dict[str, dict[str, int]]  # {type: {roi: code}}, and "regional" (emrec.regional) where the model has it
     emotions: dict[str, str]  # {type or stage: emotion}: "distances", "angles" (the thesis's stage), "fusion", "single"
-    scores: dict[str, dict[str, dict]]  # {type: {"roi1"|"roi2"|"emotion": {class: score}}, stage: {"emotion": {...}}}
+    # {type: {"roi1"|"roi2"|"emotion": {class: score}}, stage: {"emotion": {...}}, "regional": {"roi1"|"roi2": {...}}}
+    scores: dict[str, dict[str, dict]]
     emotion: str = ""  # the answer of the selected emotion stage
 
 
@@ -136,7 +137,9 @@ class Result:
     face per image. emotion is the answer of the model's emotion stage (emotion_stage): for the
     thesis's stage the emotion by distance parameters, the one the thesis publishes (appendix
     E.2); emotion_by_angles the angle parameters' answer; emotions every stage's answer the model
-    gives ("distances", "angles", "fusion", "single", see emrec.emotion). Points are in input-image
+    gives ("distances", "angles", "fusion", "single", see emrec.emotion); au_codes the thesis's ROI
+    SVMs' AU codes per parameter type and, where the model has it, the regional stage's
+    ("regional", emrec.regional), "aus" in JSON the same as AU numbers. Points are in input-image
     pixels, keyed by MPEG-4 id; points_face in the 270x300 normalised face. face: "box" and
     "extended_box" are input-pixel boxes [x, y, w, h] (around the rotated box where the face was
     aligned), "rotation" the degrees it was turned by, "corners" the extended box's corners in
