@@ -118,9 +118,14 @@ class FaceResult:
     def ok(self) -> bool:
         return self.error is None
 
+    @property
+    def aus(self) -> dict[str, dict[str, list[int]]] | None:
+        """au_codes as AU numbers: {"distances": {"roi1": [1, 2, 5], ...}, ...}; None where the face failed."""
+        return None if self.au_codes is None else _aus(self.au_codes)
+
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in FACE_FIELDS}
-        d["aus"] = None if self.au_codes is None else _aus(self.au_codes)
+        d["aus"] = self.aus
         d["error"] = self.error
         return d
 
@@ -178,8 +183,13 @@ class Result:
         d["faces"] = [f.to_dict() for f in self.faces]
         d["faces_found"] = self.faces_found
         d["timings_ms"] = self.timings_ms
-        d["aus"] = _aus(self.au_codes)
+        d["aus"] = self.aus
         return d
+
+    @property
+    def aus(self) -> dict[str, dict[str, list[int]]]:
+        """au_codes as AU numbers: {"distances": {"roi1": [1, 2, 5], ...}, "regional": {...}}."""
+        return _aus(self.au_codes)
 
     def to_json(self, **kwargs) -> str:
         return json.dumps(self.to_dict(), **kwargs)

@@ -9,7 +9,7 @@ import pytest
 
 from emrec import EMOTIONS, Recognizer, load_dataset
 from emrec import emotion as emotion_stages
-from emrec import regional
+from emrec import facs, regional
 from emrec.acquisition import DetectorOptions
 from emrec.constants import MIN_FACE_SIZE
 from emrec.datasets import person_split
@@ -34,6 +34,11 @@ def test_recognize_the_shipped_sample(recognizer):
     assert r.emotion in EMOTIONS and r.emotion_by_angles in EMOTIONS
     assert r.au_codes["distances"]["roi1"] in ROI1_CODES.values()
     assert r.au_codes["angles"]["roi2"] in ROI2_CODES.values()
+    # The regional stage's codes too (the shipped models have it), and every code as AU numbers:
+    # the sample smiles, which the regional stage reads as AU12 + AU25 in ROI2.
+    assert r.au_codes["regional"] == {"roi1": r.au_codes["regional"]["roi1"], "roi2": 1225}
+    assert r.aus["regional"]["roi2"] == [12, 25] and r.aus == r.to_dict()["aus"] == r.faces[0].aus
+    assert r.aus["distances"]["roi2"] == list(facs.code_aus(r.au_codes["distances"]["roi2"]))
     assert set(r.points) == set(POINT_IDS)
     x, y, w, h = r.face["extended_box"]
     for px, py in r.points.values():  # input-image pixels, inside the normalised face

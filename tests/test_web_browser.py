@@ -232,7 +232,7 @@ def test_overview_upload_the_sample_and_see_the_emotion(page, sample_image, brow
     expect(page.locator("#emotion-distances")).to_have_text(truth.emotions["distances"])
     expect(page.locator("#emotion-angles")).to_have_text(truth.emotion_by_angles)
     # Why: the regional stage's AUs of both regions, named (the sample smiles: AU12 in ROI2).
-    aus = truth.to_dict()["aus"]["regional"]
+    aus = truth.aus["regional"]
     shown = page.text_content("#aus-regional")
     assert 12 in aus["roi2"] and "AU12 Lip corner puller" in shown
     assert all(f"AU{a} {AU_NAMES[a]}" in shown for roi in ("roi1", "roi2") for a in aus[roi]), shown
@@ -268,7 +268,7 @@ def test_detailed_view_shows_every_step_and_the_au_codes(page, sample_image):
     for kind in truth.au_codes:
         for roi in ("roi1", "roi2"):
             assert f"AU-code {truth.au_codes[kind][roi]}" in table
-    for au in {a for kind in truth.to_dict()["aus"].values() for aus in kind.values() for a in aus}:
+    for au in {a for kind in truth.aus.values() for aus in kind.values() for a in aus}:
         assert f"AU{au} {AU_NAMES[au]}" in table
     screenshot(page, "detailed")
 
