@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import emrec
-from emrec import EMOTIONS, Recognizer, load_dataset
+from emrec import EMOTIONS, Recognizer, facs, load_dataset
 from emrec.points import POINT_IDS
 from emrec.recognizer import default_model_path, sample_image_path
 from emrec.steps import STEP_NAMES
@@ -70,6 +70,18 @@ def test_recognize_without_images_uses_the_shipped_sample():
     thesis = run("recognize", "--stage", "thesis")
     m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", thesis.stdout.strip())
     assert m and all(g in EMOTIONS for g in m.groups()), thesis.stdout
+
+
+def test_recognize_verbose_spells_out_the_aus():
+    """-v: the AUs by distances (the thesis's terminal) and of the regions, with their names."""
+    proc = run("-v", "recognize")
+    assert proc.returncode == 0, proc.stderr
+    lib = Recognizer().recognize(sample_image_path())
+    for words, kind in (("AUs by distances", "distances"), ("AUs of the regions", "regional")):
+        codes = lib.au_codes[kind]
+        expected = f"{words}: ROI1 {facs.describe_code(codes['roi1'])}; ROI2 {facs.describe_code(codes['roi2'])}"
+        assert expected in proc.stderr, proc.stderr
+    assert "ROI2 12+25 (Lip corner puller, Lips part)" in proc.stderr  # the sample smiles
 
 
 def test_recognize_console_script_is_installed():
