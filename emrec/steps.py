@@ -172,15 +172,18 @@ def annotate(image: np.ndarray, message: dict) -> np.ndarray:
         aus = au_label(message)
         if aus:  # below the box, or inside its bottom where the box reaches the image's bottom
             below = min(y + h + 26 * t, out.shape[0] - 6 * t)
-            at = _inside(out, aus, scale * 0.8, 4 * t, (x, below))
-            cv2.putText(out, aus, at, cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, (0, 0, 0), 4 * t, cv2.LINE_AA)
-            cv2.putText(out, aus, at, cv2.FONT_HERSHEY_SIMPLEX, scale * 0.8, colour, t, cv2.LINE_AA)
+            _outlined_text(out, aus, _inside(out, aus, scale * 0.8, 4 * t, (x, below)), scale * 0.8, colour, t)
     else:
         err = message["error"]
         text, where, colour = f"{err['step']} failed: {err['reason']}", (8 * t, 24 * t), (0, 0, 255)
-    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4 * t, cv2.LINE_AA)
-    cv2.putText(out, text, where, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, t, cv2.LINE_AA)
+    _outlined_text(out, text, where, scale, colour, t)
     return out
+
+
+def _outlined_text(image: np.ndarray, text: str, at: tuple[int, int], scale: float, colour, thickness: int) -> None:
+    """`text` in `colour` over a black outline, readable on any background."""
+    cv2.putText(image, text, at, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 4 * thickness, cv2.LINE_AA)
+    cv2.putText(image, text, at, cv2.FONT_HERSHEY_SIMPLEX, scale, colour, thickness, cv2.LINE_AA)
 
 
 def _inside(image: np.ndarray, text: str, scale: float, thickness: int, at: tuple[int, int]) -> tuple[int, int]:

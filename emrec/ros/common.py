@@ -32,6 +32,7 @@ from typing import Callable, Mapping, Protocol, Sequence
 import cv2
 import numpy as np
 
+from ..acquisition import DetectorOptions, parse_min_face
 from ..errors import STEP_READ, EmrecError, StepError
 from ..imageio import read_image, to_bgr8
 from ..roots import RootFolders
@@ -86,7 +87,7 @@ PARAMETERS: tuple[Param, ...] = (
           "publish the input with face box, feature points and emotion on emrec/image"),
     Param("rate_log_interval", 10.0, "double",
           "seconds between log lines of the processing rate (0: no rate log)"),
-    Param("min_face", 0.2, "double",
+    Param("min_face", DetectorOptions.min_face_fraction, "double",
           "smallest face searched, as a share of the image's shorter side, in (0, 1]; 0.1 finds faces "
           "half as large (further from the camera) at ~1.8 times the time per image"),
 )
@@ -136,7 +137,7 @@ class NodeConfig:
     image_topic: str = ""
     publish_image: bool = False
     rate_log_interval: float = 10.0
-    min_face: float = 0.2
+    min_face: float = DetectorOptions.min_face_fraction
     roots: DataRoots = field(default_factory=DataRoots, compare=False, repr=False)
 
     @classmethod
@@ -195,8 +196,6 @@ def _seconds(name: str, value: object) -> float:
 
 
 def _share(name: str, value: object) -> float:
-    from ..acquisition import parse_min_face
-
     try:
         return parse_min_face(value)
     except ValueError as exc:
@@ -205,7 +204,6 @@ def _share(name: str, value: object) -> float:
 
 def make_recognizer(config: NodeConfig):
     """The Recognizer of the node's `model`, `points` and `min_face` parameters."""
-    from ..acquisition import DetectorOptions
     from ..recognizer import Recognizer
 
     try:
