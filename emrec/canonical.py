@@ -57,18 +57,22 @@ _gabor_bank: np.ndarray | None = None
 @dataclass(frozen=True)
 class CanonicalFace:
     """image: CANONICAL_SIZE square, equalised grey uint8. points: (N, 2) canonical pixels (the 19
-    MPEG-4 points in POINT_IDS order, or the 68 iBUG landmarks). transform: 2x3 input -> canonical."""
+    MPEG-4 points in POINT_IDS order, or the 68 iBUG landmarks). transform: 2x3 input -> canonical.
+    expression_crop: the Haar face as the expression CNN reads it (expression_cnn.face_crop), where
+    made; it is not warped by the anchors, the network having learnt from whole, unwarped faces."""
 
     image: np.ndarray
     points: np.ndarray
     transform: np.ndarray
+    expression_crop: np.ndarray | None = None
 
     def mirrored(self) -> "CanonicalFace":
         """The face flipped left to right, its points renumbered to their mirror images."""
         pts = self.points.copy()
         pts[:, 0] = CANONICAL_SIZE - 1 - pts[:, 0]
         order = IBUG_MIRROR if len(pts) == 68 else _MPEG4_MIRROR_INDEX
-        return CanonicalFace(np.ascontiguousarray(self.image[:, ::-1]), pts[order], self.transform)
+        crop = None if self.expression_crop is None else np.ascontiguousarray(self.expression_crop[:, ::-1])
+        return CanonicalFace(np.ascontiguousarray(self.image[:, ::-1]), pts[order], self.transform, crop)
 
 
 def anchors(mpeg4: np.ndarray) -> np.ndarray:

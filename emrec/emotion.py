@@ -8,8 +8,9 @@
   trained on (held-out folds), so that it learns how far each SVM can be trusted on strangers.
 - "single": one classifier on the face directly (the single-phase systems of section 3.4): the
   canonical face's points, its HOG and Gabor jets at its points, and with the 68 landmarks the HOG
-  of its shape-free face and Gabor jets at the wrinkle zones (emrec.canonical), trained on the
-  faces and their mirror images.
+  of its shape-free face and Gabor jets at the wrinkle zones (emrec.canonical), and the class
+  log-probabilities of a pretrained expression CNN on the Haar face (emrec.expression_cnn),
+  trained on the faces and their mirror images.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ from .canonical import (
     wrinkle_zone_points,
 )
 from .classifier import TrainedSVM
+from .expression_cnn import log_probabilities
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
 EMOTION_STAGES = ("thesis", "fusion", "single")
@@ -53,7 +55,12 @@ SINGLE_C = 0.1
 #: The shape-free face's HOG and the wrinkle zones' jets (fifth session, docs/accuracy.md): at these
 #: weights taiwanese 67.15% -> 67.80% on the 10 person-independent splits, leave-one-person-out
 #: 68.51% -> 68.99%, frl_london unchanged (7-class 53.4%, neutral vs happy 88.2%).
-SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25}
+#: The expression CNN's seven log-probabilities at full weight (eleventh session, docs/accuracy.md):
+#: taiwanese 67.80% -> 70.15% on the 10 splits, frl_london 7-class 53.4% -> 62.7%, neutral vs
+#: happy 88.2% -> 88.7% (at 0.75: 70.44% / 61.3% / 89.2% on 5 splits; its 112 spatial class
+#: maps at 0.5: 70.42%, London 59.3% / 88.2%).
+SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25,
+                 "expression_cnn": 1.0}
 #: The blocks that need the 68 landmarks: the contour backend's 19 points place no wrinkle zones,
 #: and too few triangles for a shape-free face.
 LANDMARK_BLOCKS = ("shape_free_hog", "wrinkle_jets")
@@ -99,6 +106,10 @@ def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndar
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
         done["shape_free_hog"] = texture_vector(shape_free_face(face, template))
+    if "expression_cnn" in blocks:
+        if face.expression_crop is None:
+            raise ValueError("the expression CNN's block needs the face's expression_crop (expression_cnn.face_crop)")
+        done["expression_cnn"] = log_probabilities(face.expression_crop)
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
     if "hog" in blocks:

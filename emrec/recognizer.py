@@ -17,7 +17,7 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from . import facs
+from . import expression_cnn, facs
 from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin, input_greys
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
@@ -366,7 +366,8 @@ class Recognizer:
             canonical = self.model is None or "single" in self.model.svms
         if canonical:
             made = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
-            parameters = replace(parameters, canonical=made)
+            crop = expression_cnn.face_crop(face.input_greys[0], face.box_corners(face.box))
+            parameters = replace(parameters, canonical=replace(made, expression_crop=crop))
         timings["parameters"] = _ms(t)
         return parameters
 

@@ -72,6 +72,9 @@ def region_columns(blocks: tuple[str, ...], definition: dict[str, list[int]]) ->
         elif block in ("gabor", "wrinkle_jets"):
             at = definition["points"] if block == "gabor" else definition["wrinkle_zones"]
             columns.append(np.concatenate([np.arange(_GABOR_VALUES * i, _GABOR_VALUES * (i + 1)) for i in at]))
+        elif block == "expression_cnn":
+            # The whole face's emotion, no region's: none of its columns.
+            columns.append(np.arange(0))
         else:
             raise ValueError(f"no region is defined for the single-phase block {block!r}")
     return columns

@@ -1,0 +1,127 @@
+"""The pretrained expression CNN (emrec.expression_cnn) as the single-phase stage's feature block:
+its crop of the Haar face, its answers on real London faces (CC BY), its place in the features."""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec import Recognizer
+from emrec import emotion as E
+from emrec import expression_cnn as cnn
+from emrec.acquisition import Box, crop_padded, detect_faces, equalised_grey
+from emrec.canonical import CanonicalFace
+from emrec.imageio import read_image
+from emrec.regional import region, region_columns
+
+FIXTURES = Path(__file__).parent / "fixtures"
+
+
+@pytest.fixture(scope="module")
+def faces():
+    """{fixture name: (Analysis, its canonical face)} for the six London fixtures."""
+    rec = Recognizer(model=None, points="landmarks", align=True)
+    out = {}
+    for path in sorted(FIXTURES.glob("london_*.jpg")):
+        a = rec.analyse(path, canonical=True)
+        out[path.stem] = (a, a.parameters.canonical)
+    return out
+
+
+def _corners(b: Box) -> np.ndarray:
+    return np.array([[b.x, b.y], [b.x + b.w, b.y], [b.x + b.w, b.y + b.h], [b.x, b.y + b.h]], np.float64)
+
+
+def test_crop_is_the_haar_box_shrunk(faces):
+    image = read_image(FIXTURES / "london_001_happy.jpg")
+    grey = cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
+    box = detect_faces(equalised_grey(image))[0]
+    # An upright box is its pixels shrunk by area averaging, as fer feeds the network.
+    def direct(b):
+        return cv2.resize(crop_padded(grey, b), (cnn.INPUT_SIZE, cnn.INPUT_SIZE), interpolation=cv2.INTER_AREA)
+
+    mine = cnn.face_crop(grey, _corners(box))
+    assert mine.shape == (cnn.INPUT_SIZE, cnn.INPUT_SIZE) and mine.dtype == np.uint8
+    np.testing.assert_array_equal(mine, direct(box))
+    # Reaching past the image's border: the border replicated, as crop_padded does.
+    edge = Box(-40, box.y, box.w, box.h)
+    np.testing.assert_array_equal(cnn.face_crop(grey, _corners(edge)), direct(edge))
+    # The recognizer's crop is the chosen face's box (before the chin extension), in the frame
+    # the face was found in.
+    a, face = faces["london_001_happy"]
+    np.testing.assert_array_equal(face.expression_crop, cnn.face_crop(grey, a.face.box_corners(a.face.box)))
+
+
+def test_crop_of_a_turned_box_is_the_upright_crop():
+    """A box of a turned frame is read by its turned corners: the face rotated by 20 degrees and
+    cropped by its box's rotated corners is the upright face's crop."""
+    grey = cv2.cvtColor(read_image(FIXTURES / "london_002_neutral.jpg"), cv2.COLOR_BGR2GRAY)
+    box = Box(220, 260, 400, 400)
+    upright = cnn.face_crop(grey, _corners(box))
+    centre = (box.x + box.w / 2, box.y + box.h / 2)
+    m = cv2.getRotationMatrix2D(centre, 20, 1.0)
+    turned = cv2.warpAffine(grey, m, grey.shape[::-1], flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    corners = _corners(box) @ m[:, :2].T + m[:, 2]
+    again = cnn.face_crop(turned, corners)
+    assert np.mean(np.abs(again.astype(int) - upright.astype(int))[8:-8, 8:-8]) < 6
+
+
+def test_answers_on_london_faces(faces):
+    """The network alone tells each London fixture's smile from the same person's neutral face."""
+    for person in ("001", "002", "003"):
+        happy = cnn.log_probabilities(faces[f"london_{person}_happy"][1].expression_crop)
+        neutral = cnn.log_probabilities(faces[f"london_{person}_neutral"][1].expression_crop)
+        h, n = cnn.CLASSES.index("happy"), cnn.CLASSES.index("neutral")
+        assert happy[h] - happy[n] > neutral[h] - neutral[n], person
+        assert np.exp(happy).sum() == pytest.approx(1, abs=1e-3)
+        assert np.all(np.isfinite(happy)) and np.all(happy <= 0)
+
+
+def test_mirrored_face_flips_the_crop(faces):
+    face = faces["london_003_happy"][1]
+    mirrored = face.mirrored()
+    np.testing.assert_array_equal(mirrored.expression_crop, face.expression_crop[:, ::-1])
+    assert mirrored.mirrored().expression_crop.tobytes() == face.expression_crop.tobytes()
+
+
+def test_block_of_the_single_stage(faces):
+    face = faces["london_001_neutral"][1]
+    blocks = E.single_blocks(len(face.points))
+    assert "expression_cnn" in blocks and "expression_cnn" in E.single_blocks(19)
+    parts = dict(zip(blocks, E.single_parts(face, blocks, face.points)))
+    np.testing.assert_allclose(parts["expression_cnn"], cnn.log_probabilities(face.expression_crop))
+    bare = CanonicalFace(face.image, face.points, face.transform)
+    with pytest.raises(ValueError, match="expression_crop"):
+        E.single_parts(bare, ("shape", "expression_cnn"))
+    # The network reads the whole face: no region's AU codes read its columns.
+    for roi in ("roi1", "roi2"):
+        columns = dict(zip(blocks, region_columns(blocks, region(68, roi))))
+        assert len(columns["expression_cnn"]) == 0 and len(columns["hog"]) > 0
+
+
+def test_wrong_input_is_refused():
+    with pytest.raises(ValueError, match="64x64"):
+        cnn.log_probabilities(np.zeros((48, 48), np.uint8))
+
+
+def test_one_interpreter_per_thread_gives_the_same_answers(faces):
+    crops = [f.expression_crop for _, f in faces.values()]
+    expected = [cnn.log_probabilities(c) for c in crops]
+    results: dict[int, list[np.ndarray]] = {}
+
+    def work(k: int) -> None:
+        results[k] = [cnn.log_probabilities(c) for c in crops * 3]
+
+    threads = [threading.Thread(target=work, args=(k,)) for k in range(3)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(timeout=60)
+    assert sorted(results) == [0, 1, 2]
+    for got in results.values():
+        for g, e in zip(got, expected * 3):
+            np.testing.assert_allclose(g, e, atol=1e-6)
