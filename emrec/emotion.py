@@ -57,9 +57,10 @@ SINGLE_C = 0.1
 #: 68.51% -> 68.99%, frl_london unchanged (7-class 53.4%, neutral vs happy 88.2%).
 #: The expression CNN's seven log-probabilities at full weight (eleventh session, docs/accuracy.md):
 #: taiwanese 67.80% -> 69.78% on the 10 splits (leave-one-person-out 68.99% -> 71.10%), frl_london
-#: 7-class 53.4% -> 60.8%, neutral vs happy 88.2% -> 89.2%. The weight and the input crop were chosen in an exploration run with the
-#: features cached (there: 70.15% on 10 splits; at 0.75 70.44% / 61.3% / 89.2% on 5; its 112
-#: spatial class maps at 0.5 70.42% on 10, but London 59.3% / 88.2%).
+#: 7-class 53.4% -> 60.8%, neutral vs happy 88.2% -> 89.2%. The weight and the input crop were
+#: chosen in an exploration run with the features cached (there: 70.15% on 10 splits; at 0.75
+#: 70.44% / 61.3% / 89.2% on 5; its 112 spatial class maps at 0.5 70.42% on 10, but London 59.3% /
+#: 88.2%).
 SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25,
                  "expression_cnn": 1.0}
 #: The blocks that need the 68 landmarks: the contour backend's 19 points place no wrinkle zones,

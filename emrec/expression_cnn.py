@@ -11,9 +11,9 @@ Its input is the Haar face box (the thesis's detection, before the chin extensio
 it, in raw grey (not equalised). Its seven log-probabilities join the single stage's features:
 on taiwanese 67.80% -> 69.78% over the 10 person-independent splits (the contour backend's
 59.79% -> 65.82%), and on frl_london, people of another population, 7-class 53.4% -> 60.8%
-(docs/accuracy.md, "Eleventh session"). Alone it
-is right on 51% of the taiwanese faces and 76% of the London ones: it knows faint, in-the-wild
-expressions, the taiwanese-trained stage knows the posed ones.
+(docs/accuracy.md, "Eleventh session"). Alone it is right on 51% of the taiwanese faces and 76%
+of the London ones: it knows faint, in-the-wild expressions, the taiwanese-trained stage knows
+the posed ones.
 """
 
 from __future__ import annotations

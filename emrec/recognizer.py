@@ -362,12 +362,17 @@ class Recognizer:
         (its ~1.3 ms would be lost); a training that wants it asks for it (train)."""
         t = time.perf_counter()
         parameters = extract_parameters(points, contours.wrinkles)
+        asked = canonical is True
         if canonical is None:
             canonical = self.model is None or "single" in self.model.svms
         if canonical:
             made = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
-            crop = expression_cnn.face_crop(face.input_greys[0], face.box_corners(face.box))
-            parameters = replace(parameters, canonical=replace(made, expression_crop=crop))
+            # The expression CNN's crop (~0.26 ms) where a training asks for the canonical face or
+            # the model reads the CNN's block (models before it don't).
+            if asked or self.model is None or "expression_cnn" in self._single_input[0]:
+                crop = expression_cnn.face_crop(face.input_greys[0], face.box_corners(face.box))
+                made = replace(made, expression_crop=crop)
+            parameters = replace(parameters, canonical=made)
         timings["parameters"] = _ms(t)
         return parameters
 
@@ -779,9 +784,10 @@ class Recognizer:
                                + _failure_summary(failures))
         emotions = np.array([s.emotion for s, _ in rows])
         groups = np.array(group_labels([s for s, _ in rows])) if grouped else None
-        if "single" in stages_wanted and any(p.canonical is None for _, p in rows):
-            raise ValueError("the single-phase stage needs the canonical face; features extracted with a model "
-                             "without that stage have none")
+        if "single" in stages_wanted and any(p.canonical is None or p.canonical.expression_crop is None
+                                             for _, p in rows):
+            raise ValueError("the single-phase stage needs the canonical face and its expression CNN crop; features "
+                             "extracted with a model without that stage, or from before the CNN, have none")
         svms: dict[str, TrainedSVM] = {}
         single_blocks, template, table, regions = None, None, None, None
         roi_svms = [f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS]

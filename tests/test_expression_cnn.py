@@ -13,7 +13,7 @@ import pytest
 from emrec import Recognizer
 from emrec import emotion as E
 from emrec import expression_cnn as cnn
-from emrec.acquisition import Box, crop_padded, detect_faces, equalised_grey
+from emrec.acquisition import Box, _box_corners, crop_padded, detect_faces, equalised_grey
 from emrec.canonical import CanonicalFace
 from emrec.imageio import read_image
 from emrec.regional import region, region_columns
@@ -33,7 +33,8 @@ def faces():
 
 
 def _corners(b: Box) -> np.ndarray:
-    return np.array([[b.x, b.y], [b.x + b.w, b.y], [b.x + b.w, b.y + b.h], [b.x, b.y + b.h]], np.float64)
+    """An upright box's four corners, as Face.box_corners gives them."""
+    return _box_corners(None, b)
 
 
 def test_crop_is_the_haar_box_shrunk(faces):
@@ -125,3 +126,16 @@ def test_one_interpreter_per_thread_gives_the_same_answers(faces):
     for got in results.values():
         for g, e in zip(got, expected * 3):
             np.testing.assert_allclose(g, e, atol=1e-6)
+
+
+def test_crop_made_only_where_a_model_or_a_training_reads_it():
+    """A model from before the CNN (its metadata names no such block) costs no crop; asking for
+    the canonical face, as a training does, makes it all the same."""
+    rec = Recognizer()
+    path = FIXTURES / "london_002_happy.jpg"
+    assert rec.parameters(path).canonical.expression_crop is not None
+    model = rec.model
+    model.metadata["single_features"] = [b for b in model.metadata["single_features"] if b != "expression_cnn"]
+    rec.model = model  # what the single stage reads is read from the metadata when the model is set
+    assert rec.parameters(path).canonical.expression_crop is None
+    assert rec.parameters(path, canonical=True).canonical.expression_crop is not None
