@@ -9,13 +9,14 @@
 - "single": one classifier on the face directly (the single-phase systems of section 3.4): the
   canonical face's points, its HOG and Gabor jets at its points, and with the 68 landmarks the HOG
   of its shape-free face and Gabor jets at the wrinkle zones (emrec.canonical), and the class
-  log-probabilities of a pretrained expression CNN on the Haar face (emrec.expression_cnn),
-  trained on the faces and their mirror images.
+  logits of a pretrained expression CNN on the Haar face (emrec.expression_cnn), trained on the
+  faces and their mirror images.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from scipy.special import log_softmax
 from sklearn.base import clone
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import (
@@ -37,7 +38,7 @@ from .canonical import (
     wrinkle_zone_points,
 )
 from .classifier import TrainedSVM
-from .expression_cnn import log_probabilities
+from . import expression_cnn
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
 EMOTION_STAGES = ("thesis", "fusion", "single")
@@ -61,8 +62,15 @@ SINGLE_C = 0.1
 #: chosen in an exploration run with the features cached (there: 70.15% on 10 splits; at 0.75
 #: 70.44% / 61.3% / 89.2% on 5; its 112 spatial class maps at 0.5 70.42% on 10, but London 59.3% /
 #: 88.2%).
+#: Its logits instead of its log-probabilities (twelfth session, docs/accuracy.md): the
+#: log-probabilities are the logits less their log-sum-exp, which drops the network's overall
+#: confidence in a face.
 SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25,
-                 "expression_cnn": 1.0}
+                 "expression_logits": 1.0}
+#: Blocks of earlier models, not trained by default: the eleventh session's log-probabilities.
+FORMER_BLOCKS = {"expression_cnn": 1.0}
+#: Every block single_parts makes, with its weight.
+BLOCK_WEIGHTS = {**FORMER_BLOCKS, **SINGLE_BLOCKS}
 #: The blocks that need the 68 landmarks: the contour backend's 19 points place no wrinkle zones,
 #: and too few triangles for a shape-free face.
 LANDMARK_BLOCKS = ("shape_free_hog", "wrinkle_jets")
@@ -108,10 +116,15 @@ def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndar
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
         done["shape_free_hog"] = texture_vector(shape_free_face(face, template))
-    if "expression_cnn" in blocks:
+    cnn_blocks = [b for b in blocks if b in expression_cnn.BLOCKS]
+    if cnn_blocks:
         if face.expression_crop is None:
             raise ValueError("the expression CNN's block needs the face's expression_crop (expression_cnn.face_crop)")
-        done["expression_cnn"] = log_probabilities(face.expression_crop)
+        z = expression_cnn.logits(face.expression_crop)
+        done["expression_logits"] = z
+        # fer's own file ends in the softmax; this logarithm of it agrees with the log of its output
+        # to ~2e-7.
+        done["expression_cnn"] = log_softmax(z)
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
     if "hog" in blocks:
@@ -144,11 +157,11 @@ def single_table(faces: list[CanonicalFace], blocks: tuple[str, ...], template: 
 
 
 def fit_blocks(parts: list[np.ndarray], blocks: tuple[str, ...], y: np.ndarray, what: str = "") -> TrainedSVM:
-    """A linear SVM on block-scaled features (one matrix per block of SINGLE_BLOCKS, each given its
+    """A linear SVM on block-scaled features (one matrix per block of BLOCK_WEIGHTS, each given its
     weight), with balanced class weights (neutral is the rarest class of the taiwanese set, 6%,
     and the commonest face a robot sees) and the fixed SINGLE_C."""
     X = np.hstack(parts)
-    scaler = _block_scaler(X, [p.shape[1] for p in parts], [SINGLE_BLOCKS[b] for b in blocks])
+    scaler = _block_scaler(X, [p.shape[1] for p in parts], [BLOCK_WEIGHTS[b] for b in blocks])
     # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.
     svm = LinearSVC(C=SINGLE_C, class_weight="balanced", dual="auto", max_iter=5000, random_state=0)
     svm.fit(scaler.transform(X), np.asarray(y))

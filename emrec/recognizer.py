@@ -295,7 +295,7 @@ class Recognizer:
         self._stage = emotion_stage
         if emotion_stage not in (None, "thesis") and self.model is not None and emotion_stage not in self.model.svms:
             raise ModelError(f"the model has no {emotion_stage!r} emotion stage; train one with this emrec")
-        unknown = set(trained.get("single_features") or ()) - set(emotion_stages.SINGLE_BLOCKS)
+        unknown = set(trained.get("single_features") or ()) - set(emotion_stages.BLOCK_WEIGHTS)
         if unknown:
             raise ModelError(f"the model's single-phase stage reads features this emrec doesn't make: {', '.join(sorted(unknown))}")
         self.detector = detector
@@ -369,7 +369,7 @@ class Recognizer:
             made = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
             # The expression CNN's crop (~0.26 ms) where a training asks for the canonical face or
             # the model reads the CNN's block (models before it don't).
-            if asked or self.model is None or "expression_cnn" in self._single_input[0]:
+            if asked or self.model is None or set(expression_cnn.BLOCKS) & set(self._single_input[0]):
                 crop = expression_cnn.face_crop(face.input_greys[0], face.box_corners(face.box))
                 made = replace(made, expression_crop=crop)
             parameters = replace(parameters, canonical=made)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import expression_cnn
 from .canonical import CANONICAL_SIZE, GABOR, HOG
 from .classifier import TrainedSVM
 from .emotion import fit_blocks
@@ -72,7 +73,7 @@ def region_columns(blocks: tuple[str, ...], definition: dict[str, list[int]]) ->
         elif block in ("gabor", "wrinkle_jets"):
             at = definition["points"] if block == "gabor" else definition["wrinkle_zones"]
             columns.append(np.concatenate([np.arange(_GABOR_VALUES * i, _GABOR_VALUES * (i + 1)) for i in at]))
-        elif block == "expression_cnn":
+        elif block in expression_cnn.BLOCKS:
             # The whole face's emotion, no region's: none of its columns.
             columns.append(np.arange(0))
         else:

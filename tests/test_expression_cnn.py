@@ -3,7 +3,9 @@ its crop of the Haar face, its answers on real London faces (CC BY), its place i
 
 from __future__ import annotations
 
+import hashlib
 import threading
+from importlib import resources
 from pathlib import Path
 
 import cv2
@@ -74,12 +76,11 @@ def test_crop_of_a_turned_box_is_the_upright_crop():
 def test_answers_on_london_faces(faces):
     """The network alone tells each London fixture's smile from the same person's neutral face."""
     for person in ("001", "002", "003"):
-        happy = cnn.log_probabilities(faces[f"london_{person}_happy"][1].expression_crop)
-        neutral = cnn.log_probabilities(faces[f"london_{person}_neutral"][1].expression_crop)
+        happy = cnn.logits(faces[f"london_{person}_happy"][1].expression_crop)
+        neutral = cnn.logits(faces[f"london_{person}_neutral"][1].expression_crop)
         h, n = cnn.CLASSES.index("happy"), cnn.CLASSES.index("neutral")
         assert happy[h] - happy[n] > neutral[h] - neutral[n], person
-        assert np.exp(happy).sum() == pytest.approx(1, abs=1e-3)
-        assert np.all(np.isfinite(happy)) and np.all(happy <= 0)
+        assert happy.shape == (7,) and np.all(np.isfinite(happy))
 
 
 def test_mirrored_face_flips_the_crop(faces):
@@ -92,30 +93,49 @@ def test_mirrored_face_flips_the_crop(faces):
 def test_block_of_the_single_stage(faces):
     face = faces["london_001_neutral"][1]
     blocks = E.single_blocks(len(face.points))
-    assert "expression_cnn" in blocks and "expression_cnn" in E.single_blocks(19)
+    assert "expression_logits" in blocks and "expression_logits" in E.single_blocks(19)
+    assert "expression_cnn" not in blocks  # the eleventh session's block: read, not trained by default
+    blocks += ("expression_cnn",)
     parts = dict(zip(blocks, E.single_parts(face, blocks, face.points)))
-    np.testing.assert_allclose(parts["expression_cnn"], cnn.log_probabilities(face.expression_crop))
+    z = cnn.logits(face.expression_crop)
+    np.testing.assert_allclose(parts["expression_logits"], z)
+    # The former block: the log-probabilities, the logits less their log-sum-exp.
+    log_p = parts["expression_cnn"]
+    assert np.exp(log_p).sum() == pytest.approx(1, abs=1e-9) and np.all(log_p <= 0)
+    np.testing.assert_allclose(z - log_p, np.full(7, (z - log_p)[0]))
     bare = CanonicalFace(face.image, face.points, face.transform)
-    with pytest.raises(ValueError, match="expression_crop"):
-        E.single_parts(bare, ("shape", "expression_cnn"))
+    for block in cnn.BLOCKS:
+        with pytest.raises(ValueError, match="expression_crop"):
+            E.single_parts(bare, ("shape", block))
     # The network reads the whole face: no region's AU codes read its columns.
     for roi in ("roi1", "roi2"):
         columns = dict(zip(blocks, region_columns(blocks, region(68, roi))))
-        assert len(columns["expression_cnn"]) == 0 and len(columns["hog"]) > 0
+        assert len(columns["expression_logits"]) == len(columns["expression_cnn"]) == 0 and len(columns["hog"]) > 0
+
+
+def test_a_model_of_the_former_block_still_trains_and_answers(faces):
+    """A model of the eleventh session names the log-probabilities' block: it trains (at its own
+    weight) and answers, reading the same network."""
+    names = sorted(faces)
+    canon = [faces[n][1] for n in names]
+    y = np.array([n.rsplit("_", 1)[1] for n in names])
+    model = E.train_single(canon, y, blocks=("shape", "expression_cnn"), mirrored=True)
+    X = np.vstack([E.single_vector(f, ("shape", "expression_cnn")) for f in canon])
+    assert list(model.svc.predict(X)) == list(y)
 
 
 def test_wrong_input_is_refused():
     with pytest.raises(ValueError, match="64x64"):
-        cnn.log_probabilities(np.zeros((48, 48), np.uint8))
+        cnn.logits(np.zeros((48, 48), np.uint8))
 
 
 def test_one_interpreter_per_thread_gives_the_same_answers(faces):
     crops = [f.expression_crop for _, f in faces.values()]
-    expected = [cnn.log_probabilities(c) for c in crops]
+    expected = [cnn.logits(c) for c in crops]
     results: dict[int, list[np.ndarray]] = {}
 
     def work(k: int) -> None:
-        results[k] = [cnn.log_probabilities(c) for c in crops * 3]
+        results[k] = [cnn.logits(c) for c in crops * 3]
 
     threads = [threading.Thread(target=work, args=(k,)) for k in range(3)]
     for t in threads:
@@ -135,7 +155,19 @@ def test_crop_made_only_where_a_model_or_a_training_reads_it():
     path = FIXTURES / "london_002_happy.jpg"
     assert rec.parameters(path).canonical.expression_crop is not None
     model = rec.model
-    model.metadata["single_features"] = [b for b in model.metadata["single_features"] if b != "expression_cnn"]
+    model.metadata["single_features"] = [b for b in model.metadata["single_features"] if b not in cnn.BLOCKS]
     rec.model = model  # what the single stage reads is read from the metadata when the model is set
     assert rec.parameters(path).canonical.expression_crop is None
     assert rec.parameters(path, canonical=True).canonical.expression_crop is not None
+
+
+def test_shipped_file_is_the_one_attribution_describes():
+    """The copy's hash is the one ATTRIBUTION.md gives, and its graph ends at the pooled logits,
+    the change that file describes."""
+    data = resources.files("emrec") / "data"
+    digest = hashlib.sha256((data / cnn.MODEL_FILE).read_bytes()).hexdigest()
+    assert f"copy's sha256: {digest}" in " ".join((data / "ATTRIBUTION.md").read_text().split())
+    interpreter, _, z_index = cnn._interpreter()
+    output = interpreter.get_output_details()[0]
+    assert output["index"] == z_index and "global_average_pooling" in output["name"]
+    assert tuple(output["shape"]) == (1, len(cnn.CLASSES))

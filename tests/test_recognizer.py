@@ -229,7 +229,7 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
 def test_single_blocks_per_backend():
     """The contour backend's 19 points place no wrinkle zones and no shape-free face."""
     assert emotion_stages.single_blocks(68) == tuple(emotion_stages.SINGLE_BLOCKS)
-    assert emotion_stages.single_blocks(19) == ("shape", "hog", "gabor", "expression_cnn")
+    assert emotion_stages.single_blocks(19) == ("shape", "hog", "gabor", "expression_logits")
     face = Recognizer(model=None, points="landmarks").parameters(FIXTURES / "london_002_happy.jpg").canonical
     with pytest.raises(ValueError, match="template"):
         emotion_stages.single_vector(face, ("shape", "shape_free_hog"))
