@@ -64,7 +64,8 @@ SINGLE_C = 0.1
 #: 88.2%).
 #: Its logits instead of its log-probabilities (twelfth session, docs/accuracy.md): the
 #: log-probabilities are the logits less their log-sum-exp, which drops the network's overall
-#: confidence in a face.
+#: confidence in a face. Taiwanese 69.78% -> 70.29% on the 10 splits (contour 65.82% -> 66.19%),
+#: frl_london 7-class 60.8% -> 62.3%, neutral vs happy 89.2% -> 88.7% (one image of 204).
 SINGLE_BLOCKS = {"shape": 1.0, "hog": 1.0, "gabor": 0.5, "shape_free_hog": 0.5, "wrinkle_jets": 0.25,
                  "expression_logits": 1.0}
 #: Blocks of earlier models, not trained by default: the eleventh session's log-probabilities.
