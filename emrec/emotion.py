@@ -28,6 +28,7 @@ from sklearn.pipeline import Pipeline
 from sklearn.preprocessing import StandardScaler
 from sklearn.svm import LinearSVC
 
+from . import expression_cnn
 from .canonical import (
     CanonicalFace,
     gabor_jets,
@@ -38,7 +39,6 @@ from .canonical import (
     wrinkle_zone_points,
 )
 from .classifier import TrainedSVM
-from . import expression_cnn
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
 EMOTION_STAGES = ("thesis", "fusion", "single")

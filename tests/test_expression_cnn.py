@@ -17,7 +17,11 @@ from emrec import emotion as E
 from emrec import expression_cnn as cnn
 from emrec.acquisition import Box, _box_corners, crop_padded, detect_faces, equalised_grey
 from emrec.canonical import CanonicalFace
+from emrec.errors import ModelError
+from emrec.facs import EMOTIONS
 from emrec.imageio import read_image
+from emrec.model import EmrecModel
+from emrec.recognizer import default_model_path
 from emrec.regional import region, region_columns
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -122,6 +126,20 @@ def test_a_model_of_the_former_block_still_trains_and_answers(faces):
     model = E.train_single(canon, y, blocks=("shape", "expression_cnn"), mirrored=True)
     X = np.vstack([E.single_vector(f, ("shape", "expression_cnn")) for f in canon])
     assert list(model.svc.predict(X)) == list(y)
+
+
+def test_a_model_file_naming_the_former_block_loads_and_answers(tmp_path):
+    """A model file whose single stage names the eleventh session's block loads and answers; one
+    naming a block no emrec makes is refused by name."""
+    model = EmrecModel.load(default_model_path())
+    features = model.metadata["single_features"]
+    model.metadata["single_features"] = ["expression_cnn" if b == "expression_logits" else b for b in features]
+    former = model.save(tmp_path / "former.json")
+    result = Recognizer(model=former).recognize(FIXTURES / "london_002_happy.jpg")
+    assert result.emotion in EMOTIONS
+    model.metadata["single_features"] = features + ["expression_from_the_future"]
+    with pytest.raises(ModelError, match="expression_from_the_future"):
+        Recognizer(model=model.save(tmp_path / "future.json"))
 
 
 def test_wrong_input_is_refused():
