@@ -117,15 +117,13 @@ def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndar
         if template is None:
             raise ValueError("the shape-free HOG needs the template shape the stage was trained with")
         done["shape_free_hog"] = texture_vector(shape_free_face(face, template))
-    cnn_blocks = [b for b in blocks if b in expression_cnn.BLOCKS]
-    if cnn_blocks:
+    if any(b in expression_cnn.BLOCKS for b in blocks):
         if face.expression_crop is None:
             raise ValueError("the expression CNN's block needs the face's expression_crop (expression_cnn.face_crop)")
-        z = expression_cnn.logits(face.expression_crop)
-        done["expression_logits"] = z
+        done["expression_logits"] = expression_cnn.logits(face.expression_crop)
         # fer's own file ends in the softmax; this logarithm of it agrees with the log of its output
         # to ~2e-7.
-        done["expression_cnn"] = log_softmax(z)
+        done["expression_cnn"] = log_softmax(done["expression_logits"])
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
     if "hog" in blocks:

@@ -17,8 +17,9 @@ it, in raw grey (not equalised). Its seven logits join the single stage's featur
 person-independent splits (the contour backend's 59.79% -> 65.82%), and frl_london, people of
 another population, 7-class 53.4% -> 60.8% (docs/accuracy.md, "Eleventh session"); the logits
 gain another half point on taiwanese (70.29%) and 1.5 on London's seven classes ("Twelfth
-session"). Alone it is right on 51% of the taiwanese faces and 76% of the London ones: it knows
-faint, in-the-wild expressions, the taiwanese-trained stage knows the posed ones.
+session"). Alone (its largest logit, on the shipped pipeline's crops) it is right on 53.5% of
+the taiwanese faces and 67.6% of the London ones: it knows faint, in-the-wild expressions, the
+taiwanese-trained stage knows the posed ones.
 """
 
 from __future__ import annotations
@@ -96,4 +97,3 @@ def logits(crop: np.ndarray) -> np.ndarray:
     interpreter.set_tensor(x_index, x[None, :, :, None])
     interpreter.invoke()
     return interpreter.get_tensor(z_index)[0].astype(np.float64)
-

@@ -369,7 +369,7 @@ class Recognizer:
             made = canonical_face(face.input_greys[0], face.to_input(points.as_array()), landmarks)
             # The expression CNN's crop (~0.26 ms) where a training asks for the canonical face or
             # the model reads the CNN's block (models before it don't).
-            if asked or self.model is None or set(expression_cnn.BLOCKS) & set(self._single_input[0]):
+            if asked or self._reads_cnn:
                 crop = expression_cnn.face_crop(face.input_greys[0], face.box_corners(face.box))
                 made = replace(made, expression_crop=crop)
             parameters = replace(parameters, canonical=made)
@@ -544,6 +544,8 @@ class Recognizer:
         template = md.get("single_template")
         self._single_input = (tuple(md.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR),
                               None if template is None else np.asarray(template, np.float64))
+        # Whether its faces need the expression CNN's crop (models before the CNN don't).
+        self._reads_cnn = model is None or bool(set(expression_cnn.BLOCKS) & set(self._single_input[0]))
         # The regional AU stage's columns of the single stage's features, by the regions the model
         # was trained with (its metadata), not by this emrec's definitions.
         regions = md.get("regional_regions") or {}
