@@ -236,34 +236,26 @@ def input_greys(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return raw, cv2.equalizeHist(raw)
 
 
-def shrunk_for_detection(grey: np.ndarray, scale: float) -> tuple[np.ndarray, float, float]:
-    """The grey image shrunk by `scale` (< 1) by area averaging, and the scales it was shrunk by
-    across and down. Shrinking 3 times or more, by the whole factor first (OpenCV's fast path),
-    then the rest of the way: a 1024x681 image to 181x120 in ~0.5 ms instead of ~1.2 ms. The
-    whole factor drops the last few columns and rows (under the factor), so the scales are the
-    exact ones of what was kept. A 256 px image (taiwanese) is shrunk less than 3 times, in one step."""
-    k = int(1.0 / scale)
-    if k < 3:
-        return cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA), scale, scale
-    h, w = grey.shape[:2]
-    size = (max(1, int(round(w * scale))), max(1, int(round(h * scale))))
-    kw, kh = w // k * k, h // k * k
-    part = cv2.resize(grey[:kh, :kw], (kw // k, kh // k), interpolation=cv2.INTER_AREA)
-    return cv2.resize(part, size, interpolation=cv2.INTER_AREA), size[0] / kw, size[1] / kh
+def shrunk_for_detection(grey: np.ndarray, scale: float) -> np.ndarray:
+    """The grey image shrunk by `scale` (< 1) by area averaging, in one step.
+
+    One step, not by the whole factor first (OpenCV's fast path, ~0.7 ms less for a 1024x681 image,
+    the eleventh session's choice): the two-step shrink differs from this one by a grey level or
+    two, and the cascade answers with boxes 2.9% of their side away. The contour path is as
+    fragile as the thesis found (6.2.3): its frl_london point error went 0.098 -> 0.103 (the
+    aim is <= 0.10, docs/points.md, thirteenth session)."""
+    return cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
 
 
 def _run_cascade(grey: np.ndarray, scale: float, scale_factor: float, min_neighbors: int,
                  min_px: int, max_px: int | None = None) -> list[Box]:
-    sx = sy = 1.0
-    small = grey
-    if scale != 1.0:
-        small, sx, sy = shrunk_for_detection(grey, scale)
+    small = grey if scale == 1.0 else shrunk_for_detection(grey, scale)
     max_size = (max_px, max_px) if max_px else None
     found = _cascade().detectMultiScale(
         small, scaleFactor=scale_factor, minNeighbors=min_neighbors, minSize=(min_px, min_px),
         **({"maxSize": max_size} if max_size else {}),
     )
-    return [Box(int(round(x / sx)), int(round(y / sy)), int(round(bw / sx)), int(round(bh / sy)))
+    return [Box(int(round(x / scale)), int(round(y / scale)), int(round(bw / scale)), int(round(bh / scale)))
             for x, y, bw, bh in (found if len(found) else [])]
 
 

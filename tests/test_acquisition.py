@@ -359,22 +359,13 @@ def test_detector_options_refuse_a_smallest_face_that_is_no_share():
             DetectorOptions(min_face_fraction=bad)
 
 
-def test_shrink_for_detection_by_a_whole_factor_first():
+def test_shrink_for_detection_in_one_area_step():
     grey = equalised_grey(read_image(FIXTURES / "london_001_happy.jpg"))
-    # Less than 3 times: one area shrink, as before (a 256 px taiwanese image is shrunk ~2 times).
-    small, sx, sy = shrunk_for_detection(grey, 0.47)
-    np.testing.assert_array_equal(small, cv2.resize(grey, None, fx=0.47, fy=0.47, interpolation=cv2.INTER_AREA))
-    assert sx == sy == 0.47
-    # 3 times or more: the whole factor, then the rest; the same size and nearly the same pixels
-    # as one area shrink, and the scales those of the part kept.
-    scale = 24 / 136
-    small, sx, sy = shrunk_for_detection(grey, scale)
-    direct = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-    assert small.shape == direct.shape
-    assert np.mean(np.abs(small.astype(int) - direct.astype(int))) < 3
-    k = int(1 / scale)
-    assert sx == pytest.approx(small.shape[1] / (grey.shape[1] // k * k))
-    assert sy == pytest.approx(small.shape[0] / (grey.shape[0] // k * k))
+    # One area shrink at every scale, a 256 px taiwanese image's (~2 times) and a large image's
+    # (3 times or more): the whole-factor fast path moved London's Haar boxes by 2.9% of their side.
+    for scale in (0.47, 24 / 136):
+        np.testing.assert_array_equal(shrunk_for_detection(grey, scale),
+                                      cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA))
     # The face found on it is the face found at full resolution by the thesis's arguments.
     fast = detect_faces(grey)[0]
     thesis = detect_faces(grey, DetectorOptions.thesis())[0]
