@@ -44,10 +44,14 @@ from .parameters import PARAMETER_TYPES, ROIS, Parameters
 EMOTION_STAGES = ("thesis", "fusion", "single")
 #: The ROI SVMs whose scores the fusion stage reads, in this order.
 FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
-#: The single-phase classifier's C: chosen on taiwanese person-independent 55/45 splits (seeds 0-2)
-#: among 0.03, 0.1, 0.3 (the three within 0.5 points; the smallest of the best two). Fixed, because
-#: a search of a linear SVM on 8,000 features per training costs minutes.
-SINGLE_C = 0.1
+#: The single-phase classifier's C, fixed, because a search of a linear SVM on 8,000 features per
+#: training costs minutes. Chosen on taiwanese person-independent 55/45 splits, the smallest of the
+#: best two (the stronger regularisation, for faces unlike the training set's): first 0.1 (seeds
+#: 0-2, among 0.03, 0.1, 0.3); with the expression CNN's logits (thirteenth session, 10 seeds,
+#: among 0.03, 0.05, 0.07, 0.08, 0.1, 0.2: 69.30, 69.86, 70.33, 70.48, 70.44, 70.32%) 0.08. On
+#: frl_london, never trained on, 0.08 against 0.1 gives 7-class 64.7% / 61.8%, neutral vs happy
+#: 89.2% / 88.7% (docs/accuracy.md).
+SINGLE_C = 0.08
 #: The single-phase classifier's feature blocks and each block's total weight (see _block_scaler).
 #: The Gabor jets at half weight (docs/accuracy.md): at full weight they gain 3 points on taiwanese
 #: (10 person-independent splits) but cost 12 points of 7-class accuracy on frl_london, people of
