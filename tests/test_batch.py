@@ -84,9 +84,15 @@ def assert_equal_to_single_process(df, recognizer, schema, files, source_of=lamb
     expected = to_pandas(rows_table(single_process_rows(recognizer, files, source_of), schema))
     got = df.sort_values(["file", "face"], key=lambda s: s.map({f: i for i, f in enumerate(files)}) if s.name == "file" else s)
     timing = [c for c in expected.columns if c.startswith("time_")]
-    pd.testing.assert_frame_equal(got.drop(columns=timing).reset_index(drop=True),
-                                  expected.drop(columns=timing).reset_index(drop=True))
     assert got[timing][got["success"] & (got["face"] == 0)].notna().all().all()  # an image's times, once
+    # The scores are rounded to 4 decimals (Result.to_dict), and a worker's BLAS runs on one thread
+    # where this process's may not: the last bits differ and can round a score on the boundary the
+    # other way (taiwanese 2821c04.jpg's ROI1 1245, -1.00525). One unit of the last place is
+    # allowed there; every other column is compared as before.
+    scores = [c for c in expected.columns if c.startswith("score_")]
+    got, expected = (d.drop(columns=timing).reset_index(drop=True) for d in (got, expected))
+    pd.testing.assert_frame_equal(got.drop(columns=scores), expected.drop(columns=scores))
+    pd.testing.assert_frame_equal(got[scores], expected[scores], check_exact=False, rtol=0, atol=1.5e-4)
 
 
 def bad_files(folder: Path, fixtures_dir: Path) -> dict[str, str]:
