@@ -1,0 +1,75 @@
+"""The benchmark scripts against the code they measure: each one starts (its imports and
+arguments), and the neutral-vs-happy diagnostic's cross-validation runs on real faces.
+
+The benchmarks themselves take minutes and print figures (README, docs/); these tests keep them
+from falling out of step with the package's API between the sessions that run them."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from emrec import Recognizer, emotion
+from emrec.datasets import Sample
+from emrec.points import POINT_IDS
+
+REPO = Path(__file__).resolve().parents[1]
+BENCHMARKS = REPO / "benchmarks"
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in BENCHMARKS.glob("*.py")))
+def test_benchmark_script_starts(script):
+    done = subprocess.run([sys.executable, str(BENCHMARKS / script), "--help"], cwd=REPO,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.startswith("usage:")
+
+
+def test_london_ceiling_cross_validates_by_person(monkeypatch, fixture_images):
+    """bench_london_ceiling's folds on the six London fixtures (three persons, neutral and happy):
+    every block and all of them together get a pooled accuracy over all six faces."""
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_london_ceiling as ceiling
+
+    samples = [Sample(str(p), "happy" if p.stem.endswith("happy") else "neutral", p.stem.split("_")[1])
+               for p in fixture_images]
+    faces, labels, persons = ceiling.canonical_faces(samples, Recognizer(points="landmarks"))
+    assert len(faces) == 6 and sorted(set(persons)) == ["001", "002", "003"]
+    accuracy = ceiling.in_domain(faces, labels, persons, folds=3, seed=0)
+    assert set(accuracy) == {"all", *emotion.single_blocks(68)}
+    # Pooled over the folds: each a whole number of the six faces.
+    assert all(round(a * 6, 9) in range(7) for a in accuracy.values())
+
+
+FRL_LONDON = REPO.parent / "shared" / "datasets" / "frl_london"
+needs_london = pytest.mark.skipif(not FRL_LONDON.is_dir(), reason=f"frl_london not found at {FRL_LONDON}")
+
+
+def _run_json(tmp_path, script: str, *args: str) -> dict:
+    out = tmp_path / f"{script}.json"
+    done = subprocess.run([sys.executable, str(BENCHMARKS / f"{script}.py"), *args, "--json", str(out)], cwd=REPO,
+                          capture_output=True, text=True, timeout=300, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert done.returncode == 0, done.stderr
+    return json.loads(out.read_text())
+
+
+@needs_london
+def test_bench_points_measures_the_first_london_faces(tmp_path):
+    res = _run_json(tmp_path, "bench_points", "--limit", "3", "--sets", "frl_london")["results"]
+    landmarks = res["landmarks"]["frl_london"]
+    assert landmarks["n_images"] == landmarks["n_measured"] == 3 and set(landmarks["per_point"]) == set(POINT_IDS)
+    assert landmarks["mean"] < 0.05  # the issue's target for the landmark backend, on these three too
+    assert res["contour"]["frl_london"]["n_images"] == 3
+
+
+@needs_london
+def test_bench_rotation_finds_tilted_faces_with_alignment(tmp_path):
+    res = _run_json(tmp_path, "bench_rotation", "--limit", "2", "--angles", "0,10", "--backends", "landmarks")["results"]
+    tilted = res["landmarks align=on"]["10.0"]
+    assert tilted["n_images"] == 2 and tilted["found"] == 1.0 and tilted["mean_nme"] < 0.05
+    assert tilted["n_emotion_images"] == 4 and 0.0 <= tilted["emotion_same"] <= 1.0
