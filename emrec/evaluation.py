@@ -19,14 +19,13 @@ partitions evaluated") by adding them: ``metrics_from_matrix(a.matrix + b.matrix
 
 from __future__ import annotations
 
-import os
-import uuid
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from emrec.atomic import write_atomically
 from emrec.facs import EMOTIONS
 
 __all__ = [
@@ -485,20 +484,8 @@ def _pyplot():
 
 
 def _save_atomically(fig, path) -> Path:
-    # Render to a temporary file in the target directory, then rename it over
-    # the target, so a reader never sees a half-written image.
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fmt = path.suffix[1:].lower() or "png"
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        with open(tmp, "xb") as fh:  # "x": honours the umask, never clobbers
-            fig.savefig(fh, format=fmt, dpi=100, bbox_inches="tight")
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    return path
+    fmt = Path(path).suffix[1:].lower() or "png"
+    return write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=100, bbox_inches="tight"))
 
 
 def plot_confusion_matrix(evaluation: Evaluation, path, title: str = "") -> Path:

@@ -8,6 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from .atomic import write_atomically
 from .errors import STEP_READ, StepError
 
 ImageInput = str | os.PathLike | np.ndarray
@@ -115,6 +116,4 @@ def write_image_atomic(path: str | os.PathLike, image: np.ndarray) -> None:
     ok, buf = cv2.imencode(path.suffix or ".png", image)
     if not ok:
         raise OSError(f"could not encode image for {path}")
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_bytes(buf.tobytes())
-    os.replace(tmp, path)
+    write_atomically(path, lambda tmp: tmp.write_bytes(buf.tobytes()))

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import skops.io as sio
 
+from .atomic import write_atomically
 from .classifier import TrainedSVM
 from .errors import ModelError
 
@@ -51,18 +52,12 @@ class EmrecModel:
             },
         }
         body["sha256"] = _digest(body)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-        try:
+
+        def write(tmp: Path) -> None:
             with open(tmp, "w", encoding="utf-8") as f:
                 json.dump(body, f, indent=1, sort_keys=True)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        return path
+
+        return write_atomically(path, write, durable=True)
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> "EmrecModel":

@@ -9,11 +9,11 @@ from __future__ import annotations
 import base64
 import html
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 
+from .atomic import write_atomically
 from .evaluation import metrics_from_matrix, plot_confusion_matrix, plot_roc
 from .facs import EMOTIONS
 
@@ -31,9 +31,7 @@ def pm(d: dict) -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
+    write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 # --- plots -----------------------------------------------------------------------------------
@@ -49,9 +47,7 @@ def _plt():
 
 
 def _save(fig, path: Path) -> None:
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
-    os.replace(tmp, path)
+    write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"))
     _plt().close(fig)
 
 

@@ -31,6 +31,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+from .. import atomic
 from ..errors import EmrecError
 
 META_NAME = "_emrec_batch.json"
@@ -50,31 +51,9 @@ class BatchError(EmrecError):
     """A batch can't run: bad INPUT or RESULTS, results of another model, a store in use."""
 
 
-def _fsync_dir(folder: Path) -> None:
-    try:
-        fd = os.open(folder, os.O_RDONLY)
-    except OSError:  # not supported everywhere (Windows)
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
-
-
 def write_atomically(path: Path, write) -> None:
-    """Call write(tmp_path), fsync the file and rename it to `path`: whole file or none."""
-    tmp = path.with_name(f".tmp-{uuid.uuid4().hex[:8]}-{path.name}")
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    _fsync_dir(path.parent)
+    """Call write(tmp_path) and rename it to `path`, flushed to the disk: whole file or none."""
+    atomic.write_atomically(path, write, durable=True)
 
 
 def is_store(path: str | os.PathLike) -> bool:
@@ -138,7 +117,7 @@ class ResultStore:
         self._lock()
         try:
             self._check_meta()
-            for stale in self.path.glob(".tmp-*"):  # files a killed run was writing
+            for stale in self.path.glob(f"{atomic.TMP_PREFIX}*"):  # files a killed run was writing
                 stale.unlink()
             self._finish_compaction()
         except BaseException:
@@ -262,7 +241,7 @@ class ResultStore:
         write_atomically(path, lambda p: _write_parquet(p, schema, (pq.read_table(f, schema=self.schema) for f in parts)))
         for p in parts:
             p.unlink()
-        _fsync_dir(self.path)
+        atomic.fsync_dir(self.path)
         return path
 
     def export(self, out: str | os.PathLike) -> Path:

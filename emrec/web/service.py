@@ -28,6 +28,7 @@ import numpy as np
 
 from .. import facs
 from ..acquisition import DetectorOptions
+from ..atomic import write_atomically
 from ..datasets import Dataset, load_dataset
 from ..emotion import EMOTION_STAGES, published_key
 from ..errors import DatasetError, EmrecError, ModelError, StepError
@@ -285,9 +286,7 @@ class Service:
         target = self.model_out
         if target.exists():
             previous = target.with_name(f"{target.stem}.previous{target.suffix or '.json'}")
-            tmp = previous.with_name(f".{previous.name}.tmp{os.getpid()}")
-            shutil.copy2(target, tmp)
-            os.replace(tmp, previous)
+            write_atomically(previous, lambda tmp: shutil.copy2(target, tmp))
         model.save(target)
         # One assignment: a request holds either the old recognizer or the new one, never a mix.
         self.recognizer = SerialRecognizer(model, self.pipeline_lock, detector=self.detector)
