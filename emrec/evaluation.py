@@ -472,9 +472,9 @@ def format_report(evaluation: Evaluation, title: str = "") -> str:
 # --------------------------------------------------------------------------- #
 
 
-def _pyplot():
-    # Imported lazily so that importing emrec.evaluation stays fast; Agg needs
-    # no display.
+def pyplot():
+    """matplotlib.pyplot on the Agg backend (it needs no display), imported on first use so that
+    importing emrec stays fast."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -483,9 +483,10 @@ def _pyplot():
     return plt
 
 
-def _save_atomically(fig, path) -> Path:
+def save_figure(fig, path, dpi: int = 100) -> Path:
+    """Write a figure atomically, in the format its file name's suffix names (PNG without one)."""
     fmt = Path(path).suffix[1:].lower() or "png"
-    return write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=100, bbox_inches="tight"))
+    return write_atomically(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=dpi, bbox_inches="tight"))
 
 
 def plot_confusion_matrix(evaluation: Evaluation, path, title: str = "") -> Path:
@@ -504,7 +505,7 @@ def plot_confusion_matrix(evaluation: Evaluation, path, title: str = "") -> Path
     pathlib.Path
         `path`.
     """
-    plt = _pyplot()
+    plt = pyplot()
     ev = evaluation
     n = len(ev.classes)
     show_failed = ev.n_failed > 0
@@ -528,7 +529,7 @@ def plot_confusion_matrix(evaluation: Evaluation, path, title: str = "") -> Path
         fig.colorbar(image, ax=ax, fraction=0.046, pad=0.04)
         summary = f"accuracy {100.0 * ev.accuracy:.2f}% ({ev.n_correct}/{ev.n_images})"
         ax.set_title(f"{title}\n{summary}" if title else summary)
-        return _save_atomically(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)
 
@@ -566,7 +567,7 @@ def plot_roc(evaluations: Mapping[str, Evaluation], path, title: str = "") -> Pa
         evaluations = {"": evaluations}
     if not evaluations:
         raise ValueError("plot_roc needs at least one evaluation")
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.0, 6.0))
     try:
         ax.plot([0.0, 1.0], [0.0, 1.0], linestyle="--", color="grey", linewidth=1)
@@ -591,6 +592,6 @@ def plot_roc(evaluations: Mapping[str, Evaluation], path, title: str = "") -> Pa
             ax.legend(loc="lower right")
         if title:
             ax.set_title(title)
-        return _save_atomically(fig, path)
+        return save_figure(fig, path)
     finally:
         plt.close(fig)

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_atomically
-from .evaluation import metrics_from_matrix, plot_confusion_matrix, plot_roc
+from .evaluation import metrics_from_matrix, plot_confusion_matrix, plot_roc, pyplot, save_figure
 from .facs import EMOTIONS
 
 KINDS = ("distances", "angles")
@@ -37,23 +37,14 @@ def _write_atomic(path: Path, text: str) -> None:
 # --- plots -----------------------------------------------------------------------------------
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _save(fig, path: Path) -> None:
-    write_atomically(path, lambda tmp: fig.savefig(tmp, dpi=110, bbox_inches="tight"))
-    _plt().close(fig)
+    save_figure(fig, path, dpi=110)
+    pyplot().close(fig)
 
 
 def plot_accuracy(metrics: dict, path: Path) -> None:
     """Figure 6.13: accuracy over the partitions, both parameter types, error bars, human line."""
-    plt = _plt()
+    plt = pyplot()
     parts = metrics["partitions"]
     x = np.arange(len(parts))
     fig, ax = plt.subplots(figsize=(6.4, 4.2))
@@ -83,7 +74,7 @@ def plot_accuracy(metrics: dict, path: Path) -> None:
 
 def plot_precision(pooled: dict, path: Path, title: str) -> None:
     """Figure 6.15: precision per emotion, both parameter types."""
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.4, 3.6))
     x = np.arange(len(EMOTIONS))
     for i, kind in enumerate(KINDS):
