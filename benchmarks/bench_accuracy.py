@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from emrec import Recognizer, load_dataset
-from emrec.atomic import write_atomically
+from emrec.atomic import write_text_atomically
 from emrec.datasets import person_split
 from emrec.emotion import published_key
 from emrec.errors import StepError
@@ -169,7 +169,7 @@ def main() -> int:
         print(f"    published answer per posed label: {res['predicted']}")
         out.setdefault("london", {})[res["model"]] = res
     if args.json:
-        write_atomically(args.json, lambda p: p.write_text(json.dumps(out, indent=1)))
+        write_text_atomically(args.json, json.dumps(out, indent=1))
     return 0
 
 

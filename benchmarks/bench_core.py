@@ -31,7 +31,7 @@ import cv2
 import numpy as np
 
 from emrec import Recognizer, load_dataset
-from emrec.atomic import write_atomically
+from emrec.atomic import write_text_atomically
 from emrec.acquisition import DetectorOptions
 from emrec.datasets import person_split
 from emrec.recognizer import sample_image_path
@@ -167,7 +167,7 @@ def main() -> int:
               f"SVM training (5 SVMs, grid search, 10 person-grouped folds) {acc['svm_training_s']:.1f} s")
         out[f"accuracy_{points}"] = acc
     if args.json:
-        write_atomically(args.json, lambda p: p.write_text(json.dumps(out, indent=1)))
+        write_text_atomically(args.json, json.dumps(out, indent=1))
     return 0
 
 

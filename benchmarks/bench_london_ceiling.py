@@ -39,7 +39,7 @@ from sklearn.model_selection import StratifiedGroupKFold
 from bench_accuracy import SHARED, london
 from emrec import Recognizer, load_dataset
 from emrec import emotion
-from emrec.atomic import write_atomically
+from emrec.atomic import write_text_atomically
 from emrec.datasets import group_labels
 from emrec.errors import StepError
 from emrec.recognizer import default_model_path
@@ -117,7 +117,7 @@ def main() -> int:
               f"({len(shipped['failed'])} of {shipped['images']} failed, scored as errors)")
         out["shipped_default_on_frl_london"] = shipped["neutral_vs_happy"]["single"]
     if args.json:
-        write_atomically(args.json, lambda p: p.write_text(json.dumps(out, indent=1)))
+        write_text_atomically(args.json, json.dumps(out, indent=1))
     return 0
 
 

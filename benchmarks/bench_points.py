@@ -30,7 +30,7 @@ import numpy as np
 
 from emrec import Recognizer
 from emrec.acquisition import Face
-from emrec.atomic import write_atomically
+from emrec.atomic import write_text_atomically
 from emrec.errors import StepError
 from emrec.groundtruth import inter_ocular_frl, inter_ocular_ibug, mpeg4_from_frl, mpeg4_from_ibug, normalised_errors, read_pts, read_tem
 from emrec.points import POINT_IDS
@@ -168,7 +168,7 @@ def main() -> int:
         for f in r["failures"]:
             print(f"  failed: {f['file']}: {f['step']}: {f['reason']}")
     if args.json:
-        write_atomically(args.json, lambda p: p.write_text(json.dumps({"command": sys.argv, "results": results}, indent=1)))
+        write_text_atomically(args.json, json.dumps({"command": sys.argv, "results": results}, indent=1))
     return 0
 
 

@@ -37,7 +37,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_points import SHARED, frl_items, locate  # noqa: E402
 
 from emrec import Recognizer  # noqa: E402
-from emrec.atomic import write_atomically  # noqa: E402
+from emrec.atomic import write_text_atomically  # noqa: E402
 from emrec.errors import StepError  # noqa: E402
 from emrec.groundtruth import rotated  # noqa: E402
 from emrec.recognizer import POINT_BACKENDS  # noqa: E402
@@ -153,8 +153,8 @@ def main() -> int:
                       + ", ".join(f"{x['file']} ({x['degrees']:+g}: {x['step']}: {x['reason'][:40]})" for x in fails[:6])
                       + (" ..." if len(fails) > 6 else ""))
     if args.json:
-        write_atomically(args.json, lambda p: p.write_text(json.dumps({"command": sys.argv, "results": {
-            k: {str(a): v for a, v in r.items()} for k, r in results.items()}}, indent=1)))
+        write_text_atomically(args.json, json.dumps({"command": sys.argv, "results": {
+            k: {str(a): v for a, v in r.items()} for k, r in results.items()}}, indent=1))
     return 0
 
 

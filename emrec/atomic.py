@@ -49,3 +49,8 @@ def write_atomically(path: str | os.PathLike, write: Callable[[Path], object], *
     if durable:
         fsync_dir(path.parent)
     return path
+
+
+def write_text_atomically(path: str | os.PathLike, text: str) -> Path:
+    """write_atomically of a UTF-8 text (a report, a benchmark's figures as JSON)."""
+    return write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .atomic import write_atomically
+from .atomic import write_text_atomically
 from .evaluation import metrics_from_matrix, plot_confusion_matrix, plot_roc, pyplot, save_figure
 from .facs import EMOTIONS
 
@@ -28,10 +28,6 @@ def pct(x: float | None) -> str:
 def pm(d: dict) -> str:
     """mean +- std as a percentage."""
     return f"{pct(d['mean'])} ± {100 * d['std']:.2f}"
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    write_atomically(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
 
 
 # --- plots -----------------------------------------------------------------------------------
@@ -294,7 +290,7 @@ def write_report(metrics: dict, out_dir: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     blocks = build_blocks(metrics, out)
     paths = {"metrics": out / "metrics.json", "markdown": out / "report.md", "html": out / "report.html"}
-    _write_atomic(paths["metrics"], json.dumps(metrics, indent=1, sort_keys=True))
-    _write_atomic(paths["markdown"], _md(blocks))
-    _write_atomic(paths["html"], _html(blocks, out))
+    write_text_atomically(paths["metrics"], json.dumps(metrics, indent=1, sort_keys=True))
+    write_text_atomically(paths["markdown"], _md(blocks))
+    write_text_atomically(paths["html"], _html(blocks, out))
     return paths
