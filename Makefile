@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -21,6 +21,10 @@ benchmark: setup
 # Every emotion stage, 10 person-independent splits, leave-one-person-out, frl_london (about 25 minutes).
 benchmark-accuracy: setup
 	.venv/bin/python benchmarks/bench_accuracy.py --seeds 10 --lopo
+
+# Glasses, sunglasses and a mask drawn on the faces, 3 person-independent splits, frl_london (about 12 minutes).
+benchmark-occlusion: setup
+	.venv/bin/python benchmarks/bench_occlusion.py --seeds 3 --figure docs/occlusions.jpg
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

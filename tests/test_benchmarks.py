@@ -73,3 +73,40 @@ def test_bench_rotation_finds_tilted_faces_with_alignment(tmp_path):
     tilted = res["landmarks align=on"]["10.0"]
     assert tilted["n_images"] == 2 and tilted["found"] == 1.0 and tilted["mean_nme"] < 0.05
     assert tilted["n_emotion_images"] == 4 and 0.0 <= tilted["emotion_same"] <= 1.0
+
+
+def test_occluders_cover_what_they_name(monkeypatch, fixture_images):
+    """bench_occlusion's occluders, placed by the landmarks of a London fixture face: sunglasses
+    hide the eyes and leave the mouth, the mask hides the mouth and leaves the eyes, clear glasses
+    leave the eyes' centres but draw their rims beside them."""
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_occlusion as occ
+
+    from emrec.imageio import read_image
+
+    img = read_image(str(fixture_images[0]))
+    marks = Recognizer(points="landmarks").analyse(img, canonical=False).landmarks
+    right, left, iod, _ = occ._eyes(marks)
+    at = lambda image, p: image[int(round(p[1])), int(round(p[0]))]  # noqa: E731
+    mouth = marks[62]  # the inner upper lip's middle
+    shades = occ.sunglasses(img, marks)
+    assert all(tuple(at(shades, e)) == occ.DARK for e in (right, left))
+    assert (at(shades, mouth) == at(img, mouth)).all()
+    masked = occ.mask(img, marks)
+    assert tuple(at(masked, mouth)) == occ.MASK and tuple(at(masked, marks[57])) == occ.MASK
+    assert all((at(masked, e) == at(img, e)).all() for e in (right, left))
+    clear = occ.glasses(img, marks)
+    assert all((at(clear, e) == at(img, e)).all() for e in (right, left))
+    unit = (left - right) / iod
+    assert tuple(at(clear, left + unit * 0.4 * iod)) == occ.DARK  # the left lens's outer rim
+    assert (img == read_image(str(fixture_images[0]))).all()  # drawn on copies: the input is as it was
+
+
+@needs_london
+def test_bench_occlusion_scores_the_first_london_faces(tmp_path):
+    res = _run_json(tmp_path, "bench_occlusion", "--seeds", "0", "--limit", "2")["london"]
+    assert set(res) == {"model_contour.json", "model_landmarks.json"}
+    for per_kind in res.values():
+        assert list(per_kind) == ["none", "glasses", "sunglasses", "mask"]
+        assert per_kind["none"]["measured"] == 1.0
+        assert all(0.0 <= v <= m["measured"] <= 1.0 for m in per_kind.values() for k, v in m.items() if k != "measured")
