@@ -112,16 +112,16 @@ def mask(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
 OCCLUSIONS = {"glasses": glasses, "sunglasses": sunglasses, "mask": mask}
 
 
-def placements(samples, limit: int = 0) -> dict[str, np.ndarray | StepError]:
+def placements(paths) -> dict[str, np.ndarray | StepError]:
     """Each image's 68 landmarks (input pixels) on the unoccluded image, or the StepError that
     stopped the landmark backend: where the occluders go."""
     rec = Recognizer(model=None, points="landmarks", align=True)
     out: dict[str, np.ndarray | StepError] = {}
-    for s in samples[: limit or None]:
+    for path in paths:
         try:
-            out[s.path] = rec.analyse(s.path, canonical=False).landmarks
+            out[path] = rec.analyse(path, canonical=False).landmarks
         except StepError as exc:
-            out[s.path] = exc
+            out[path] = exc
     return out
 
 
@@ -147,7 +147,7 @@ def taiwanese(args) -> dict | None:
         return None
     ds = load_dataset(root)
     t = time.perf_counter()
-    marks = placements(ds.samples)
+    marks = placements([s.path for s in ds.samples])
     print(f"occluders placed on {sum(not isinstance(m, StepError) for m in marks.values())} of {len(ds)} "
           f"taiwanese faces ({time.perf_counter() - t:.0f} s)", flush=True)
     out = {}
@@ -193,13 +193,7 @@ def london(args) -> dict | None:
         return None
     images = [(p, "neutral") for p in sorted((root / "neutral").glob("*.jpg"))[: args.limit or None]] + \
              [(p, "happy") for p in sorted((root / "smiling").glob("*.jpg"))[: args.limit or None]]
-    marks = {}
-    placer = Recognizer(points="landmarks")
-    for p, _ in images:
-        try:
-            marks[str(p)] = placer.analyse(str(p), canonical=False).landmarks
-        except StepError as exc:
-            marks[str(p)] = exc
+    marks = placements([str(p) for p, _ in images])
     out = {}
     print("\n== frl_london, the shipped models (trained on unoccluded taiwanese faces) ==")
     for model_path in (default_model_path("contour"), default_model_path("landmarks")):
