@@ -14,7 +14,6 @@ import json
 import os
 import shlex
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -25,8 +24,8 @@ import yaml
 
 from test_ros_common import (
     CLIENT_LOOP, REQUEST_TIMEOUT, STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request,
-    check_bad_then_good, check_burst, check_image_answer, check_path_answer, image_request_for, make_test_data,
-    path_request, run_client,
+    check_bad_then_good, check_burst, check_gui_shows, check_image_answer, check_path_answer, free_port,
+    image_request_for, make_test_data, path_request, run_client,
 )
 
 if shutil.which("roscore") is None or shutil.which("roslaunch") is None or shutil.which("rostopic") is None:
@@ -84,12 +83,6 @@ rospy.signal_shutdown("done")
 '''
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def ros1_env(tmp_path_factory):
     home = tmp_path_factory.mktemp("ros1_home")
@@ -128,12 +121,15 @@ def data(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def launched(roscore, ros1_env, data, tmp_path_factory):
-    """`roslaunch emrec start.launch` with data_roots, a camera topic and annotated images."""
+    """`roslaunch emrec start.launch` with data_roots, a camera topic, annotated images and the GUI
+    beside the node (appendix E.2's launch, after which "the GUI opens")."""
     print_env = f"{shlex.quote(sys.executable)} -m emrec.cli ros1 --print-env"
+    port = free_port()
     launch = (f'eval "$({print_env})" && exec roslaunch emrec start.launch '
               f"data_roots:={shlex.quote('[' + str(data['root']) + ']')} image_topic:={CAMERA} publish_image:=true "
-              f"rate_log_interval:=1.0")
+              f"rate_log_interval:=1.0 gui:={port}")
     proc = ManagedProcess(["bash", "-c", launch], ros1_env, tmp_path_factory.mktemp("roslaunch") / "roslaunch.log")
+    proc.gui_port = port
     try:
         proc.wait_for(r"emrec node ready")
         yield proc
@@ -172,6 +168,13 @@ def test_path_on_emrec_path_gets_the_emotion_on_emrec(launched, ros1_env, data, 
     reply, = client([path_request(data["good"])], ros1_env, tmp_path)
     check_path_answer(reply, data, data["good"])
     assert launched.alive()
+
+
+def test_the_gui_beside_the_node_shows_what_it_received(launched, ros1_env, data, tmp_path):
+    """Appendix E.2: the GUI shows the image of a path received via ROS, with what the node published."""
+    launched.wait_for(rf"GUI at http://127.0.0.1:{launched.gui_port}/")
+    reply, = client([path_request(data["good"])], ros1_env, tmp_path)
+    check_gui_shows(launched.gui_port, data["good"], reply)
 
 
 def test_image_message_gets_a_result_with_its_stamp(launched, ros1_env, data, tmp_path):

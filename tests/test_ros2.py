@@ -11,15 +11,19 @@ from __future__ import annotations
 import importlib.util
 import os
 import random
+import socket
 import sys
 from pathlib import Path
 
 import pytest
 import yaml
 
+from emrec.imageio import read_image
+
 from test_ros_common import (
     CLIENT_LOOP, STARTUP_TIMEOUT, ManagedProcess, bad_then_good_requests, burst_request, check_bad_then_good,
-    check_burst, check_image_answer, check_path_answer, image_request_for, make_test_data, path_request, run_client,
+    check_burst, check_gui_shows, check_image_answer, check_path_answer, free_port, image_request_for,
+    make_test_data, path_request, run_client,
 )
 
 pytestmark = pytest.mark.skipif(importlib.util.find_spec("rclpy") is None,
@@ -109,12 +113,16 @@ def start_node(env: dict, log: Path, *args: str) -> ManagedProcess:
 
 @pytest.fixture(scope="module")
 def node(ros2_env, data, tmp_path_factory):
-    """The node, its parameters from a parameter file: data_roots, a camera topic, annotated images."""
+    """The node, its parameters from a parameter file: data_roots, a camera topic, annotated images,
+    the GUI beside it (on 127.0.0.1)."""
     tmp = tmp_path_factory.mktemp("ros2_node")
     params = tmp / "params.yaml"
+    port = free_port()
     params.write_text(yaml.safe_dump({"emrec": {"ros__parameters": {
-        "data_roots": [str(data["root"])], "image_topic": CAMERA, "publish_image": True, "rate_log_interval": 1.0}}}))
+        "data_roots": [str(data["root"])], "image_topic": CAMERA, "publish_image": True, "rate_log_interval": 1.0,
+        "gui": str(port)}}}))
     proc = start_node(ros2_env, tmp / "node.log", "--params-file", str(params))
+    proc.gui_port = port
     try:
         yield proc
     finally:
@@ -129,6 +137,13 @@ def test_path_on_emrec_path_gets_the_emotion_on_emrec(node, ros2_env, data, tmp_
     reply, = client([path_request(data["good"])], ros2_env, tmp_path)
     check_path_answer(reply, data, data["good"])
     assert node.alive()
+
+
+def test_the_gui_beside_the_node_shows_what_it_received(node, ros2_env, data, tmp_path):
+    """Appendix E.2: the GUI shows the image of a path received via ROS, with what the node published."""
+    assert f"GUI at http://127.0.0.1:{node.gui_port}/" in node.output()
+    reply, = client([path_request(data["good"])], ros2_env, tmp_path)
+    check_gui_shows(node.gui_port, data["good"], reply)
 
 
 def test_image_message_gets_a_result_with_its_stamp(node, ros2_env, data, tmp_path):
@@ -167,3 +182,44 @@ def test_ros_args_set_parameters_and_errors_end_the_command_cleanly(ros2_env, da
     with bad:
         assert bad.proc.wait(STARTUP_TIMEOUT) == 2
     assert "emrec: error: points:" in bad.output() and "Traceback" not in bad.output()
+    with socket.socket() as taken:  # the GUI's port held by another program
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        port = taken.getsockname()[1]
+        busy = ManagedProcess([sys.executable, "-m", "emrec.cli", "ros2", "--ros-args", "-p", f"gui:={port}"],
+                              ros2_env, tmp_path / "busy.log")
+        with busy:
+            assert busy.proc.wait(STARTUP_TIMEOUT) == 2
+    assert f"emrec: error: gui: could not serve the GUI at 127.0.0.1:{port}" in busy.output()
+
+
+def test_the_gui_page_shows_a_path_received_via_ros(node, ros2_env, data, tmp_path):
+    """Appendix E.2 in a real browser: the node's GUI page, a path published on emrec_path by
+    another node, then the image in the Overview, the thesis's status line and, after Start
+    AFERS, the same emotion as the node published."""
+    sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed: tools/setup.sh test")
+    from test_web_browser import CHROMIUM, CHROMIUM_ARGS, UI_TIMEOUT, screenshot
+
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"{CHROMIUM} is missing: run tools/setup.sh test (installs Debian's chromium)")
+    expect = sync_api.expect
+    with sync_api.sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 900})
+            page.set_default_timeout(UI_TIMEOUT)
+            page.goto(f"http://127.0.0.1:{node.gui_port}/")
+            expect(page.locator("#ros-follow-label")).to_be_visible()
+            reply, = client([path_request(data["good"])], ros2_env, tmp_path)
+            status = page.locator("#status")
+            expect(status).to_contain_text(f"Image path received via ROS message: {data['good']}")
+            expect(status).to_contain_text(f"the node published {reply['result']['emotion']} on emrec")
+            width = page.wait_for_function(
+                "() => { const i = document.getElementById('input-image'); return i.complete && i.naturalWidth; }")
+            assert width.json_value() == read_image(str(data["good"])).shape[1]
+            screenshot(page, "ros")  # with EMREC_UPDATE_SCREENSHOTS=1 also docs/screenshots/web_ros.png
+            page.click("#start-afers")
+            expect(page.locator("#overview-result")).to_be_visible()
+            assert page.text_content("#emotion") == reply["result"]["emotion"]
+        finally:
+            browser.close()

@@ -16,10 +16,12 @@ import os
 import re
 import shutil
 import signal
+import socket
 import subprocess
 import sys
 import threading
 import time
+import urllib.request
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
@@ -58,6 +60,10 @@ def test_parameter_defaults_and_conversions():
     c = NodeConfig.from_values({"data_roots": None, "publish_image": "true", "rate_log_interval": 2})
     assert c.data_roots == () and c.publish_image is True and c.rate_log_interval == 2.0
     assert NodeConfig.from_values({"data_roots": str(REPO)}).data_roots == (str(REPO),)
+    # gui: off, a port on this machine only, or a host and port (ROS 1 reads _gui:=8000 as a number)
+    assert c.gui is None
+    assert NodeConfig.from_values({"gui": "8000"}).gui == NodeConfig.from_values({"gui": 8000}).gui == ("127.0.0.1", 8000)
+    assert NodeConfig.from_values({"gui": "[::1]:8080"}).gui == ("::1", 8080)
 
 
 @pytest.mark.parametrize("values, words", [
@@ -72,6 +78,10 @@ def test_parameter_defaults_and_conversions():
     ({"min_face": 0}, r"min_face: .*in \(0, 1\], not 0.0"),
     ({"min_face": 1.5}, r"min_face: .*in \(0, 1\]"),
     ({"min_face": "far"}, "min_face: expected a number"),
+    ({"gui": "abc"}, r"gui: expected PORT or HOST:PORT"),
+    ({"gui": "127.0.0.1:70000"}, r"gui: expected PORT or HOST:PORT"),
+    ({"gui": ":8000"}, r"gui: expected PORT or HOST:PORT"),
+    ({"gui": True}, r"gui: expected a string"),
 ])
 def test_bad_parameters_are_refused_with_the_parameter_named(values, words):
     with pytest.raises(ParameterError, match=words):
@@ -345,6 +355,32 @@ def test_worker_answers_a_path_like_the_thesis(recognizer):
     # The annotated image's label names the published stage (the shipped model's: single).
     assert steps.emotion_label(msg) == f"{expected.emotion} (single stage)"
     assert steps.emotion_label({**msg, "emotion_stage": "thesis"}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
+
+
+def test_worker_posts_each_input_and_its_result_to_the_gui_feed(recognizer, bad_inputs):
+    """With the GUI beside the node, every input goes to its feed, with the image the node read."""
+    from emrec.web.rosfeed import RosFeed
+
+    feed, c = RosFeed(), Collect()
+    w = RecognitionWorker(NodeConfig.from_values({}), recognizer,
+                          Outputs(c.emotions.append, c.results.append, None, feed.post), c)
+    good = w.process(PathRequest(str(sample_image_path()), time.monotonic()))
+    bad = w.process(PathRequest(str(bad_inputs / "blank.png"), time.monotonic()))
+    first, second = feed.since(0)
+    assert (first.message, second.message) == (good, bad) and feed.since(first.id) == [second]
+    assert first.image.shape == read_image(str(sample_image_path())).shape  # the image it recognised
+    assert second.image is None and not second.message["ok"]  # nothing to show: the error is the message
+    png = cv2.imdecode(np.frombuffer(feed.image_png(first.id), np.uint8), cv2.IMREAD_COLOR)
+    assert (png == first.image).all() and feed.image_png(second.id) is None and feed.image_png(99) is None
+
+
+def test_gui_feed_keeps_the_newest_events():
+    from emrec.web.rosfeed import RosFeed
+
+    feed = RosFeed(kept=3)
+    ids = [feed.post({"n": n}) for n in range(5)]
+    assert ids == [1, 2, 3, 4, 5] and [e.message["n"] for e in feed.since(0)] == [2, 3, 4]
+    assert feed.since(5) == []
 
 
 def test_worker_recognises_an_image_message_with_its_header(recognizer):
@@ -787,3 +823,32 @@ def check_bad_then_good(replies: list[dict], data: dict) -> None:
         assert result["error"]["step"] == step and words in result["error"]["reason"], result["error"]
         assert reply["emotions"] == [], reply
     check_path_answer(good, data, data["good"])
+
+
+def free_port() -> int:
+    """A TCP port of 127.0.0.1 free a moment ago."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def check_gui_shows(port: int, path, reply: dict, timeout: float = 30.0) -> None:
+    """The GUI the node serves beside it (its gui parameter), over real HTTP: its feed has the
+    path's event with the result the node published on emrec/result, and the image it read."""
+    base = f"http://127.0.0.1:{port}"
+    deadline = time.monotonic() + timeout
+    while True:  # the node posts to the feed just after publishing
+        with urllib.request.urlopen(f"{base}/api/ros", timeout=10) as r:
+            feed = json.load(r)
+        event = next((e for e in reversed(feed["events"]) if e["message"]["source"] == str(path)), None)
+        if event is not None or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert feed["enabled"] and event is not None, feed
+    assert event["message"] == reply["result"]
+    with urllib.request.urlopen(f"{base}/{event['image']}", timeout=10) as r:
+        assert r.headers["Content-Type"] == "image/png"
+        shown = cv2.imdecode(np.frombuffer(r.read(), np.uint8), cv2.IMREAD_COLOR)
+    assert (shown == read_image(str(path))).all()
+    with urllib.request.urlopen(f"{base}/api/config", timeout=10) as r:
+        assert json.load(r)["ros"] is True

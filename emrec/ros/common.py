@@ -90,8 +90,14 @@ PARAMETERS: tuple[Param, ...] = (
     Param("min_face", DetectorOptions.min_face_fraction, "double",
           "smallest face searched, as a share of the image's shorter side, in (0, 1]; 0.1 finds faces "
           "half as large (further from the camera) at ~1.8 times the time per image"),
+    Param("gui", "", "string",
+          'serve the web GUI (the thesis\'s four views, appendix E.2) beside the node at PORT or HOST:PORT '
+          '(host 127.0.0.1 unless given), showing each input as it arrives; needs emrec[web]; "": off'),
 )
 PARAMETER_NAMES = tuple(p.name for p in PARAMETERS)
+#: Parameters given as text or as a number: `gui:=8000` is an integer to ROS 2's command line and
+#: to rosparam, `gui:=127.0.0.1:8000` text. ROS 2 declares them with dynamic typing.
+EITHER_TEXT_OR_NUMBER = ("gui",)
 
 
 class ParameterError(EmrecError):
@@ -138,6 +144,7 @@ class NodeConfig:
     publish_image: bool = False
     rate_log_interval: float = 10.0
     min_face: float = DetectorOptions.min_face_fraction
+    gui: tuple[str, int] | None = None  # (host, port) of the web GUI served beside the node
     roots: DataRoots = field(default_factory=DataRoots, compare=False, repr=False)
 
     @classmethod
@@ -157,6 +164,7 @@ class NodeConfig:
             publish_image=_bool("publish_image", v["publish_image"]),
             rate_log_interval=_seconds("rate_log_interval", v["rate_log_interval"]),
             min_face=_share("min_face", v["min_face"]),
+            gui=_address("gui", v["gui"]),
             roots=DataRoots(roots),
         )
 
@@ -200,6 +208,24 @@ def _share(name: str, value: object) -> float:
         return parse_min_face(value)
     except ValueError as exc:
         raise ParameterError(f"{name}: {exc}") from None
+
+
+def _address(name: str, value: object) -> tuple[str, int] | None:
+    """ "" -> None; "8000" -> ("127.0.0.1", 8000); "HOST:PORT" (IPv6: "[::1]:8000") -> (HOST, PORT)."""
+    if isinstance(value, int) and not isinstance(value, bool):  # ROS 1 reads _gui:=8000 as a number
+        value = str(value)
+    text = _string(name, value)
+    if not text:
+        return None
+    host, sep, port = text.rpartition(":")
+    host = host.strip("[]") if sep else "127.0.0.1"
+    try:
+        number = int(port)
+    except ValueError:
+        number = -1
+    if not 0 < number <= 65535 or (sep and not host):
+        raise ParameterError(f"{name}: expected PORT or HOST:PORT (a port from 1 to 65535), got {value!r}")
+    return host, number
 
 
 def make_recognizer(config: NodeConfig):
@@ -469,11 +495,13 @@ class Log(Protocol):
 
 @dataclass(frozen=True)
 class Outputs:
-    """How the node publishes: the emotion word, the result JSON, the annotated image (or None)."""
+    """How the node publishes: the emotion word, the result JSON, the annotated image (or None),
+    and, where it serves the GUI beside it, the GUI's feed (the result and the input image)."""
 
     emotion: Callable[[str], None]
     result: Callable[[str], None]
     image: Callable[[np.ndarray, dict | None], None] | None = None
+    feed: Callable[[dict, np.ndarray | None], None] | None = None
 
 
 class RecognitionWorker:
@@ -544,7 +572,7 @@ class RecognitionWorker:
             if kind == "path":
                 file = self._check_file(request.text)
                 result = self.recognizer.recognize(file)
-                if self.outputs.image is not None:
+                if self.outputs.image is not None or self.outputs.feed is not None:
                     image = read_image(file)
             else:
                 file = None
@@ -589,5 +617,7 @@ class RecognitionWorker:
             self.outputs.result(to_json(message))
             if self.outputs.image is not None and image is not None:
                 self.outputs.image(annotate(image, message), message["header"])
+            if self.outputs.feed is not None:
+                self.outputs.feed(message, image)
         except Exception as exc:  # shutting down, or the middleware refused: the node goes on
             self.log.error(f"could not publish the result of {message['source']!r}: {type(exc).__name__}: {exc}")

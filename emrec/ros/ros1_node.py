@@ -24,6 +24,7 @@ import sys
 
 from ..errors import EmrecError
 from . import common
+from .gui import NodeGui
 
 #: Where Debian bookworm's python3-rospy and python3-*-msgs install their packages.
 DEBIAN_DIST_PACKAGES = "/usr/lib/python3/dist-packages"
@@ -92,7 +93,7 @@ def run(argv: list[str]) -> int:
     from std_msgs.msg import String
 
     rospy.init_node(common.NODE_NAME, argv=[common.NODE_NAME, *argv])
-    worker = None
+    worker = gui = None
     try:
         private = rospy.get_name().rstrip("/") + "/"
         unknown = sorted(n[len(private):] for n in rospy.get_param_names()
@@ -123,11 +124,13 @@ def run(argv: list[str]) -> int:
                 encoding=msg.encoding, height=msg.height, width=msg.width, step=msg.step, data=msg.data,
                 is_bigendian=bool(msg.is_bigendian), header=common.header_dict(stamp.secs, stamp.nsecs, msg.header.frame_id)))
 
+        gui = NodeGui(config).start() if config.gui else None
         worker = common.RecognitionWorker(
             config, recognizer,
             common.Outputs(emotion=lambda text: emotion_pub.publish(String(data=text)),
                            result=lambda text: result_pub.publish(String(data=text)),
-                           image=publish_image if image_pub else None),
+                           image=publish_image if image_pub else None,
+                           feed=gui.post if gui else None),
             _RospyLog(rospy),
         ).start()
         rospy.Subscriber(common.PATH_TOPIC, String, lambda msg: worker.submit_path(msg.data),
@@ -138,10 +141,14 @@ def run(argv: list[str]) -> int:
         if not config.roots:
             rospy.logwarn("data_roots is not set: the node reads any file a path on emrec_path names")
         rospy.loginfo(common.describe(config, recognizer))
+        if gui:
+            rospy.loginfo(f"GUI at {gui.url} (the Overview shows each input as it arrives)")
         rospy.spin()
     finally:
         if worker is not None:
             worker.stop()
+        if gui is not None:
+            gui.stop()
         if not rospy.is_shutdown():
             rospy.signal_shutdown("emrec node stopped")
     return 0

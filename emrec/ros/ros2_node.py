@@ -26,6 +26,7 @@ from sensor_msgs.msg import Image
 from std_msgs.msg import String
 
 from . import common
+from .gui import NodeGui
 
 _TYPES = {
     "string": Parameter.Type.STRING, "string_array": Parameter.Type.STRING_ARRAY,
@@ -50,10 +51,12 @@ class EmrecNode(Node):
         self._image_pub = (self.create_publisher(Image, common.ANNOTATED_TOPIC, ANNOTATED_QOS)
                            if self.config.publish_image else None)
         log = self.get_logger()
+        self.gui = NodeGui(self.config).start() if self.config.gui else None
         self.worker = common.RecognitionWorker(
             self.config, recognizer,
             common.Outputs(emotion=self._publish_text(self._emotion_pub), result=self._publish_text(self._result_pub),
-                           image=self._publish_image if self._image_pub else None),
+                           image=self._publish_image if self._image_pub else None,
+                           feed=self.gui.post if self.gui else None),
             log,
         ).start()
         self.create_subscription(String, common.PATH_TOPIC, lambda msg: self.worker.submit_path(msg.data), TEXT_QOS)
@@ -61,16 +64,25 @@ class EmrecNode(Node):
             try:
                 self.create_subscription(Image, self.config.image_topic, self._on_image, IMAGE_QOS)
             except InvalidTopicNameException as exc:
-                self.worker.stop()
+                self.stop()
                 raise common.ParameterError(f"image_topic: {exc}") from None
         if not self.config.roots:
             log.warning("data_roots is not set: the node reads any file a path on emrec_path names")
         log.info(common.describe(self.config, recognizer))
+        if self.gui:
+            log.info(f"GUI at {self.gui.url} (the Overview shows each input as it arrives)")
+
+    def stop(self) -> None:
+        """Stop the recognition thread and the GUI's server, if any."""
+        self.worker.stop()
+        if self.gui:
+            self.gui.stop()
 
     def _declare_parameters(self) -> dict:
         values = {}
         for p in common.PARAMETERS:
-            descriptor = ParameterDescriptor(description=p.description, read_only=True)
+            descriptor = ParameterDescriptor(description=p.description, read_only=True,
+                                             dynamic_typing=p.name in common.EITHER_TEXT_OR_NUMBER)
             # An empty list can't tell its element type: declare string arrays by type (unset = []).
             default = _TYPES[p.kind] if p.kind == "string_array" else p.default
             try:
@@ -116,7 +128,7 @@ def run(ros_args: list[str]) -> int:
         pass
     finally:
         if node is not None:
-            node.worker.stop()
+            node.stop()
             node.destroy_node()
         rclpy.try_shutdown()
     return 0

@@ -38,6 +38,8 @@ from ..evaluation import FAILED
 from ..recognizer import sample_image_path
 from ..steps import STEP_NAMES
 from .roots import PathRefused
+from .rosfeed import KEPT as ROS_KEPT
+from .rosfeed import RosFeed
 from .service import STEP_TITLES, Busy, NotFound, RecognitionFailed, Service
 from .uploads import DEFAULT_MAX_BYTES, DEFAULT_MAX_PIXELS
 
@@ -139,12 +141,15 @@ def create_app(
     max_pixels: int = DEFAULT_MAX_PIXELS,
     allowed_hosts: Iterable[str] | None = None,
     min_face: float | None = None,
+    ros_feed: RosFeed | None = None,
 ) -> FastAPI:
     """The web GUI and REST API on a new `Service` (see its parameters).
 
     allowed_hosts: Host header values answered (None: any); `emrec serve` passes the loopback
     names when bound to 127.0.0.1, so a web page elsewhere can't reach the API by DNS rebinding.
     min_face: the detector's smallest face, a share of the shorter side (None: the default).
+    ros_feed: what the emrec ROS node received, where the node serves this GUI beside it
+        (emrec.web.rosfeed; GET /api/ros): the Overview shows each input as it arrives.
     """
     detector = DetectorOptions() if min_face is None else DetectorOptions(min_face_fraction=min_face)
     service = Service(model, data_roots=data_roots, model_out=model_out,
@@ -242,6 +247,7 @@ def create_app(
             "steps": [{"name": n, "title": STEP_TITLES[n]} for n in STEP_NAMES],
             "model": service.model_info(),
             "training_defaults": service.training_defaults(),
+            "ros": ros_feed is not None,
         }
 
     @app.get("/api/model", tags=["service"], summary="The model in use and the file training writes")
@@ -296,6 +302,26 @@ def create_app(
              response_class=FileResponse, responses={200: {"content": {"image/jpeg": {}}}})
     def sample():
         return FileResponse(sample_image_path(), media_type="image/jpeg", filename=sample_image_path().name)
+
+    # --- the ROS node's inputs (appendix E.2), where the node serves this GUI ----------------
+
+    @app.get("/api/ros", tags=["ros"], summary="The inputs the emrec ROS node received, and what it published",
+             description="Where the node serves the GUI (its `gui` parameter): the last few inputs "
+                         "(paths on emrec_path, camera images), each with the node's emrec/result "
+                         "message, numbered; `after` returns only newer ones. `enabled` is false "
+                         "where this server is not a node's.")
+    def ros_events(after: int = Query(0, ge=0, description="only events numbered after this one")):
+        if ros_feed is None:
+            return {"enabled": False, "events": []}
+        return {"enabled": True, "events": [e.to_dict() for e in ros_feed.since(after)]}
+
+    @app.get("/api/ros/{event_id}/image.png", tags=["ros"], summary="The input image of a ROS event (PNG)",
+             response_class=Response, responses={200: {"content": {"image/png": {}}}})
+    def ros_image(event_id: int):
+        png = ros_feed.image_png(event_id) if ros_feed is not None else None
+        if png is None:
+            return _error(404, f"no image of ROS event {event_id} is kept (only the last {ROS_KEPT} are)")
+        return Response(png, media_type="image/png")
 
     # --- datasets and jobs -----------------------------------------------------------------
 

@@ -560,6 +560,48 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     }
   }
 
+  // ------------------------------------------------------------------ ROS inputs (appendix E.2)
+
+  const ROS_POLL_MS = 1000;
+
+  /** Where the emrec ROS node serves this page (its gui parameter): the newest image the node
+   *  received, a path on emrec_path or a camera image, is shown in the Overview as it arrives,
+   *  with the status line of the thesis's GUI ("Image path received via ROS message") and what
+   *  the node published; "Start AFERS" then shows it in every view. */
+  async function followRos() {
+    let after = 0;
+    for (;;) {
+      try {
+        const feed = await api("GET", `api/ros?after=${after}`);
+        const newest = feed.events[feed.events.length - 1];
+        if (newest) {
+          after = newest.id;
+          if ($("ros-follow").checked) await showRosEvent(newest);
+        }
+      } catch (e) { /* the node is restarting or gone: try again */ }
+      await new Promise((resolve) => setTimeout(resolve, ROS_POLL_MS));
+    }
+  }
+
+  async function showRosEvent(event) {
+    const m = event.message;
+    const what = m.input === "path" ? `Image path received via ROS message: ${m.source}`
+                                    : `Camera image received via ROS message on ${m.source}`;
+    const answer = m.ok ? `the node published ${m.emotion} on emrec`
+                        : `the node could not recognise it (${m.error.step} failed: ${m.error.reason})`;
+    if (event.image) {
+      const response = await fetch(event.image);
+      if (response.ok) {
+        const blob = await response.blob();
+        const name = m.input === "path" ? m.source.split("/").pop() : `ros_image_${event.id}.png`;
+        state.file = new File([blob], name, { type: "image/png" });
+        state.path = null;
+        setImage(URL.createObjectURL(blob), `${name} (received via ROS)`);
+      }
+    }
+    setStatus(`${what}; ${answer}.` + (event.image ? ' Click "Start AFERS" to see it in every view.' : ""), !m.ok);
+  }
+
   // ------------------------------------------------------------------ start-up
 
   async function refreshModel() {
@@ -590,6 +632,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     views.evaluation.setDefault(config.defaults.evaluation);
     refreshModel();
     setStatus("Ready. Load an image and click \"Start AFERS\".");
+    if (config.ros) {
+      show($("ros-follow-label"), true);
+      followRos();
+    }
     // A job started before this page was (re)loaded: show its progress in its view.
     try {
       const jobs = await api("GET", "api/jobs");
