@@ -852,3 +852,20 @@ def check_gui_shows(port: int, path, reply: dict, timeout: float = 30.0) -> None
     assert (shown == read_image(str(path))).all()
     with urllib.request.urlopen(f"{base}/api/config", timeout=10) as r:
         assert json.load(r)["ros"] is True
+
+
+def test_the_gui_serves_the_nodes_model_and_trains_beside_a_shipped_one(tmp_path, monkeypatch):
+    """The GUI beside the node answers with the model the node uses (points contour: the shipped
+    contour model), and training in it never writes over a shipped model file."""
+    pytest.importorskip("uvicorn", reason="the web extra is not installed")
+    from emrec.recognizer import default_model_path
+    from emrec.ros.gui import NodeGui
+
+    monkeypatch.chdir(tmp_path)
+    service = NodeGui(NodeConfig.from_values({"gui": "8123", "points": "contour"}))._server.config.app.state.service
+    assert service.model_path == default_model_path("contour")
+    assert service.model_out == tmp_path / "emrec_model.json"
+    own = tmp_path / "mine.json"
+    Recognizer(points="contour").model.save(own)
+    service = NodeGui(NodeConfig.from_values({"gui": "8123", "model": str(own)}))._server.config.app.state.service
+    assert service.model_path == service.model_out == own  # as `emrec serve --model mine.json`

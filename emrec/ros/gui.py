@@ -3,7 +3,7 @@ which "the GUI opens", and its "Image path received via ROS message".
 
 The thesis's GUI was the node. emrec's node and its web GUI (`emrec serve`) are separate, so that a
 robot's node needs no web server; the node's `gui` parameter serves the GUI from the node's own
-process, on the node's model and data roots, and posts every input and the result it published to
+process, on the node's model, data roots and smallest face, and posts every input and the result it published to
 the GUI's feed (emrec.web.rosfeed), which the Overview shows as it arrives. No ROS import: both
 nodes use it.
 """
@@ -15,8 +15,20 @@ import time
 
 from .common import NodeConfig, ParameterError
 
+#: Where training in the GUI writes its model when the node serves a shipped one.
+DEFAULT_MODEL_OUT = "emrec_model.json"
 #: Seconds the server may take to start listening before the node gives up.
 START_TIMEOUT_S = 20.0
+
+
+def _model_file(config: NodeConfig) -> str:
+    """The model the node recognises with (make_recognizer): its `model` parameter, where that is
+    "default" the shipped model of its `points` (the contour model for "contour")."""
+    from ..recognizer import default_model_path
+
+    if config.model == "default" and config.points:
+        return str(default_model_path(config.points))
+    return config.model
 
 
 class NodeGui:
@@ -37,7 +49,10 @@ class NodeGui:
         self.host, self.port = config.gui
         self.feed = RosFeed()
         try:
-            app = create_app(config.model, data_roots=config.data_roots, min_face=config.min_face,
+            # Training in the GUI writes the model file it serves, as `emrec serve` does, but never
+            # a shipped one: that goes to ./emrec_model.json, as `emrec serve` without --model.
+            app = create_app(_model_file(config), data_roots=config.data_roots, min_face=config.min_face,
+                             model_out=DEFAULT_MODEL_OUT if config.model == "default" else None,
                              ros_feed=self.feed, allowed_hosts=allowed_hosts(self.host))
         except ValueError as exc:  # a data root that is not a folder (the node checked it already)
             raise ParameterError(f"gui: {exc}") from None
