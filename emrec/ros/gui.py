@@ -13,6 +13,7 @@ from __future__ import annotations
 import threading
 import time
 
+from ..web.cli import PUBLIC_WARNING, allowed_hosts, is_loopback
 from .common import NodeConfig, ParameterError
 
 #: Where training in the GUI writes its model when the node serves a shipped one.
@@ -41,7 +42,6 @@ class NodeGui:
             import uvicorn
 
             from ..web.app import create_app
-            from ..web.cli import allowed_hosts
             from ..web.rosfeed import RosFeed
         except ModuleNotFoundError as exc:
             raise ParameterError(f"gui: serving the GUI needs the web extra ({exc.name} is missing): "
@@ -64,6 +64,16 @@ class NodeGui:
     def url(self) -> str:
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"http://{host}:{self.port}/"
+
+    @property
+    def public(self) -> bool:
+        """Served beyond this machine (not on a loopback address)."""
+        return not is_loopback(self.host)
+
+    def describe(self) -> str:
+        """The node's log line about the GUI (a warning where it is public, as `emrec serve`'s)."""
+        line = f"GUI at {self.url} (the Overview shows each input as it arrives)"
+        return f"{line}; {PUBLIC_WARNING}" if self.public else line
 
     def start(self) -> "NodeGui":
         """Start serving; ParameterError where the address can't be served (in use, not ours)."""

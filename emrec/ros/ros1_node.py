@@ -142,7 +142,7 @@ def run(argv: list[str]) -> int:
             rospy.logwarn("data_roots is not set: the node reads any file a path on emrec_path names")
         rospy.loginfo(common.describe(config, recognizer))
         if gui:
-            rospy.loginfo(f"GUI at {gui.url} (the Overview shows each input as it arrives)")
+            (rospy.logwarn if gui.public else rospy.loginfo)(gui.describe())
         rospy.spin()
     finally:
         if worker is not None:

@@ -70,7 +70,7 @@ class EmrecNode(Node):
             log.warning("data_roots is not set: the node reads any file a path on emrec_path names")
         log.info(common.describe(self.config, recognizer))
         if self.gui:
-            log.info(f"GUI at {self.gui.url} (the Overview shows each input as it arrives)")
+            (log.warning if self.gui.public else log.info)(self.gui.describe())
 
     def stop(self) -> None:
         """Stop the recognition thread and the GUI's server, if any."""

@@ -18,9 +18,12 @@ log = logging.getLogger("emrec.web")
 
 #: `--host` values that mean every interface.
 ANY_HOST = ("0.0.0.0", "::", "")
+#: What a server bound beyond loopback warns of.
+PUBLIC_WARNING = "the API has no authentication: anyone who can reach this address can recognise images and train on the data roots"
 
 
-def _loopback(host: str) -> bool:
+def is_loopback(host: str) -> bool:
+    """True for "localhost" and the loopback addresses (127.0.0.0/8, ::1)."""
     if host == "localhost":
         return True
     try:
@@ -36,7 +39,7 @@ def allowed_hosts(host: str) -> list[str] | None:
 
     if host in ANY_HOST:
         return None
-    return list(LOOPBACK_HOSTS) if _loopback(host) else [host, *LOOPBACK_HOSTS]
+    return list(LOOPBACK_HOSTS) if is_loopback(host) else [host, *LOOPBACK_HOSTS]
 
 
 def _port(text: str) -> int:
@@ -70,9 +73,8 @@ def cmd_serve(args) -> int:
     except ValueError as exc:  # a data root that is not a folder
         raise EmrecError(str(exc)) from None
     service = app.state.service
-    if not _loopback(args.host):
-        log.warning("serving on %s: the API has no authentication; anyone who can reach this address "
-                    "can recognise images and train on the data roots", args.host)
+    if not is_loopback(args.host):
+        log.warning("serving on %s: %s", args.host, PUBLIC_WARNING)
     shown = f"[{args.host}]" if ":" in args.host else args.host
     print(f"emrec: starting the GUI at http://{shown}:{args.port}/ (API docs at /docs); "
           f"data roots: {', '.join(service.roots) or 'none'}; training writes {service.model_out}",
