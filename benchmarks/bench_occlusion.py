@@ -49,10 +49,8 @@ from emrec.emotion import published_key
 from emrec.imageio import read_image, write_image_atomic
 from emrec.recognizer import default_model_path
 
-REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared" / "datasets"
-ANSWERS = ("distances", "angles", "fusion", "single")
-ALIGN = {"contour": False, "landmarks": True}
+# The stages, each backend's alignment and the data as bench_accuracy.py measures them.
+from bench_accuracy import ALIGN, ANSWERS, SHARED  # noqa: E402  (this folder, the script's own)
 #: BGR colours: the glasses' rims and the sunglasses' lenses near black, the mask a light blue.
 DARK = (28, 28, 28)
 MASK = (232, 214, 190)
