@@ -1,14 +1,15 @@
 """Occluded faces, future work of section 7.3: glasses, sunglasses and a face mask drawn on the faces.
 
     .venv/bin/python benchmarks/bench_occlusion.py [--seeds 3] [--points contour landmarks]
-        [--occlusions glasses sunglasses mask] [--limit N] [--figure out.jpg] [--json out.json]
+        [--occlusions wire_glasses glasses sunglasses mask] [--limit N] [--figure out.jpg] [--json out.json]
 
 The thesis asks that "it should be tested if the presented system already recognizes emotions
 correctly, even if the eyes are occluded. Since the system favors the output of ROI2, occlusion
 errors of ROI1 should be avoided" (7.3), and names glasses and sunglasses. Here each face is
 occluded in turn by
 
-- glasses: two dark lens rims, a bridge and the temples' start (the eyes stay visible);
+- wire_glasses, glasses: two dark lens rims (1 mm and 2.5 mm thick, at a 63 mm eye distance), a
+  bridge and the temples' start (the eyes stay visible);
 - sunglasses: two dark lenses over the eyes and a bridge (ROI1's eyes hidden, the brows not);
 - mask: a light surgical mask from the nose's ridge to below the chin (ROI2's nose and mouth hidden),
 
@@ -64,27 +65,27 @@ def _eyes(marks: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
     return right, left, float(np.hypot(*d)), float(np.degrees(np.arctan2(d[1], d[0])))
 
 
-def _lenses(image: np.ndarray, marks: np.ndarray, thickness: int) -> np.ndarray:
-    """Two lenses of a pair of glasses centred on the eyes and a bridge, drawn filled
-    (thickness -1) or as rims; a lens is 0.8 x 0.56 inter-ocular distances, as a 50 x 35 mm lens
-    beside a 63 mm eye distance."""
+def _lenses(image: np.ndarray, marks: np.ndarray, thickness: int, bridge: int) -> np.ndarray:
+    """Two lenses of a pair of glasses centred on the eyes and a bridge `bridge` px thick, the
+    lenses drawn filled (thickness -1) or as rims; a lens is 0.8 x 0.56 inter-ocular distances, as
+    a 50 x 35 mm lens beside a 63 mm eye distance."""
     out = image.copy()
     right, left, iod, angle = _eyes(marks)
     axes = (int(round(0.4 * iod)), int(round(0.28 * iod)))
     for centre in (right, left):
         cv2.ellipse(out, (int(round(centre[0])), int(round(centre[1]))), axes, angle, 0, 360, DARK, thickness, cv2.LINE_AA)
     unit = (left - right) / max(iod, 1e-6)
-    rim = max(2, int(round(0.05 * iod)))
-    bridge = [right + unit * 0.38 * iod, left - unit * 0.38 * iod]
-    cv2.line(out, *[tuple(int(round(v)) for v in p) for p in bridge], DARK, rim, cv2.LINE_AA)
+    ends = [right + unit * 0.38 * iod, left - unit * 0.38 * iod]
+    cv2.line(out, *[tuple(int(round(v)) for v in p) for p in ends], DARK, bridge, cv2.LINE_AA)
     return out
 
 
-def glasses(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
-    """Clear glasses: the lenses' rims, the bridge and the temples' start towards the ears."""
+def glasses(image: np.ndarray, marks: np.ndarray, rim_share: float = 0.04) -> np.ndarray:
+    """Clear glasses: the lenses' rims, the bridge and the temples' start towards the ears, all
+    rim_share inter-ocular distances thick (0.04: a plastic frame's 2.5 mm)."""
     right, left, iod, _ = _eyes(marks)
-    rim = max(2, int(round(0.04 * iod)))
-    out = _lenses(image, marks, rim)
+    rim = max(1, int(round(rim_share * iod)))
+    out = _lenses(image, marks, rim, rim)
     unit = (left - right) / max(iod, 1e-6)
     for centre, side in ((right, -1.0), (left, 1.0)):
         start = centre + side * unit * 0.4 * iod
@@ -93,9 +94,15 @@ def glasses(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
     return out
 
 
+def wire_glasses(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
+    """Clear glasses with a wire frame: rims 0.015 inter-ocular distances (about 1 mm) thick."""
+    return glasses(image, marks, rim_share=0.015)
+
+
 def sunglasses(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
     """Sunglasses: the lenses filled dark, hiding the eyes (ROI1's eyes; the brows stay)."""
-    return _lenses(image, marks, -1)
+    _, _, iod, _ = _eyes(marks)
+    return _lenses(image, marks, -1, max(2, int(round(0.05 * iod))))
 
 
 def mask(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
@@ -107,7 +114,7 @@ def mask(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
     return out
 
 
-OCCLUSIONS = {"glasses": glasses, "sunglasses": sunglasses, "mask": mask}
+OCCLUSIONS = {"wire_glasses": wire_glasses, "glasses": glasses, "sunglasses": sunglasses, "mask": mask}
 
 
 def placements(paths) -> dict[str, np.ndarray | StepError]:

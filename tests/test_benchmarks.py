@@ -99,6 +99,8 @@ def test_occluders_cover_what_they_name(monkeypatch, fixture_images):
     assert all((at(clear, e) == at(img, e)).all() for e in (right, left))
     unit = (left - right) / iod
     assert tuple(at(clear, left + unit * 0.4 * iod)) == occ.DARK  # the left lens's outer rim
+    wire = occ.wire_glasses(img, marks)  # the same frame, thinner: fewer pixels drawn
+    assert 0 < (wire != img).any(axis=2).sum() < (clear != img).any(axis=2).sum()
     assert (img == read_image(str(fixture_images[0]))).all()  # drawn on copies: the input is as it was
 
 
@@ -107,6 +109,6 @@ def test_bench_occlusion_scores_the_first_london_faces(tmp_path):
     res = _run_json(tmp_path, "bench_occlusion", "--seeds", "0", "--limit", "2")["london"]
     assert set(res) == {"model_contour.json", "model_landmarks.json"}
     for per_kind in res.values():
-        assert list(per_kind) == ["none", "glasses", "sunglasses", "mask"]
+        assert list(per_kind) == ["none", "wire_glasses", "glasses", "sunglasses", "mask"]
         assert per_kind["none"]["measured"] == 1.0
         assert all(0.0 <= v <= m["measured"] <= 1.0 for m in per_kind.values() for k, v in m.items() if k != "measured")
