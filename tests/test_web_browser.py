@@ -19,7 +19,6 @@ import csv
 import os
 import re
 import shutil
-import socket
 import subprocess
 import sys
 import tempfile
@@ -35,6 +34,7 @@ from emrec.facs import AU_NAMES
 from emrec.steps import STEP_NAMES
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed: tools/setup.sh test")
+from test_ros_common import free_port  # noqa: E402  (no ROS needed: the node's shared logic only)
 from test_web_api import taiwanese_roots  # noqa: E402  (the same small labelled folders as the API tests)
 
 CHROMIUM = "/usr/bin/chromium"
@@ -51,12 +51,6 @@ UI_TIMEOUT = 30_000  # ms, anything else the page does
 
 pytestmark = pytest.mark.skipif(not Path(CHROMIUM).exists(),
                                 reason=f"{CHROMIUM} is missing: run tools/setup.sh test (installs Debian's chromium)")
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def screenshot(page, view: str) -> Path:
