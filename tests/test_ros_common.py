@@ -370,6 +370,11 @@ def test_worker_posts_each_input_and_its_result_to_the_gui_feed(recognizer, bad_
     assert (first.message, second.message) == (good, bad) and feed.since(first.id) == [second]
     assert first.image.shape == read_image(str(sample_image_path())).shape  # the image it recognised
     assert second.image is None and not second.message["ok"]  # nothing to show: the error is the message
+    rgb = read_image(sample_image_path())[:, :, ::-1].copy()  # a camera image, as the GUI shows it: BGR
+    frame = ImageFrame("rgb8", *rgb.shape[:2], rgb.shape[1] * 3, rgb.tobytes(), header=common.header_dict(1, 2, "cam"))
+    camera = w.process(ImageRequest(frame, "/cam", time.monotonic()))
+    third, = feed.since(second.id)
+    assert third.message == camera and camera["input"] == "image" and (third.image == rgb[:, :, ::-1]).all()
     png = cv2.imdecode(np.frombuffer(feed.image_png(first.id), np.uint8), cv2.IMREAD_COLOR)
     assert (png == first.image).all() and feed.image_png(second.id) is None and feed.image_png(99) is None
 
