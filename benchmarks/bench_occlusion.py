@@ -199,28 +199,34 @@ def london(args) -> dict | None:
     images = [(p, "neutral") for p in sorted((root / "neutral").glob("*.jpg"))[: args.limit or None]] + \
              [(p, "happy") for p in sorted((root / "smiling").glob("*.jpg"))[: args.limit or None]]
     marks = placements([str(p) for p, _ in images])
-    out = {}
-    print("\n== frl_london, the shipped models (trained on unoccluded taiwanese faces) ==")
-    for model_path in (default_model_path("contour"), default_model_path("landmarks")):
-        rec = Recognizer(model_path)
-        key = model_path.name
-        out[key] = {}
-        for kind in ("none", *args.occlusions):
-            seven = two = found = 0
-            for p, label in images:
-                m = marks[str(p)]
-                if isinstance(m, StepError):
-                    continue
-                img = read_image(str(p))
+    models = {path.name: Recognizer(path) for path in (default_model_path("contour"), default_model_path("landmarks"))}
+    kinds = ("none", *args.occlusions)
+    # [found, 7-class right, neutral vs happy right] per model and occlusion; each image is read
+    # once and drawn on once per occlusion, for both models.
+    counts = {key: {kind: [0, 0, 0] for kind in kinds} for key in models}
+    for p, label in images:
+        m = marks[str(p)]
+        if isinstance(m, StepError):
+            continue
+        img = read_image(str(p))
+        for kind in kinds:
+            shown = img if kind == "none" else OCCLUSIONS[kind](img, m)
+            for key, rec in models.items():
                 try:
-                    r = rec.recognize(img if kind == "none" else OCCLUSIONS[kind](img, m), max_faces=1)
+                    r = rec.recognize(shown, max_faces=1)
                 except StepError:
                     continue
-                found += 1
-                seven += r.emotion == label
                 s = r.scores[published_key(r.emotion_stage)]["emotion"]
-                two += (s["happy"] > s["neutral"]) == (label == "happy")
-            n = len(images)
+                c = counts[key][kind]
+                c[0] += 1
+                c[1] += r.emotion == label
+                c[2] += (s["happy"] > s["neutral"]) == (label == "happy")
+    n = len(images)
+    out = {}
+    print("\n== frl_london, the shipped models (trained on unoccluded taiwanese faces) ==")
+    for key, per_kind in counts.items():
+        out[key] = {}
+        for kind, (found, seven, two) in per_kind.items():
             out[key][kind] = {"measured": found / n, "seven_class": seven / n, "neutral_vs_happy": two / n}
             print(f"  {key:22s} {kind:12s} measured {found / n:6.1%}  7-class {seven / n:6.1%}  "
                   f"neutral vs happy {two / n:6.1%}", flush=True)
