@@ -24,6 +24,10 @@ found place no occluder, and it counts as failed).
   stage's). Failures count as errors.
 - frl_london: the shipped models (trained on unoccluded taiwanese faces) on all 204 images,
   7-class and neutral vs happy (as bench_accuracy.py).
+
+The default face detection falls back on BlazeFace where the Haar cascade finds no face
+(DetectorOptions.fallback, emrec.blazeface); the masked faces are also measured with the cascade
+alone ("mask, cascade only"), as the thesis detected them.
 """
 
 from __future__ import annotations
@@ -43,6 +47,7 @@ import cv2
 import numpy as np
 
 from emrec import Recognizer, load_dataset
+from emrec.acquisition import DetectorOptions
 from emrec.atomic import write_text_atomically
 from emrec.datasets import person_split
 from emrec.errors import StepError
@@ -115,6 +120,13 @@ def mask(image: np.ndarray, marks: np.ndarray) -> np.ndarray:
 
 
 OCCLUSIONS = {"wire_glasses": wire_glasses, "glasses": glasses, "sunglasses": sunglasses, "mask": mask}
+#: Occlusions measured a second time with the Haar cascade alone (no fallback detector).
+CASCADE_ONLY = ("mask",)
+HAAR_ONLY = DetectorOptions(fallback=False)
+
+
+def cascade_only(kind: str) -> str:
+    return f"{kind}, cascade only"
 
 
 def placements(paths) -> dict[str, np.ndarray | StepError]:
@@ -131,7 +143,11 @@ def placements(paths) -> dict[str, np.ndarray | StepError]:
 
 
 def occluded_features(rec: Recognizer, marks: dict, kind: str) -> dict:
-    """Every image's parameters under one occlusion (or its StepError), keyed by path."""
+    """Every image's parameters under one occlusion (or its StepError), keyed by path; a kind
+    "X, cascade only" is occlusion X with the Haar cascade alone."""
+    if kind.endswith(", cascade only"):
+        kind = kind.removesuffix(", cascade only")
+        rec = Recognizer(model=None, points=rec.points, align=rec.align, detector=HAAR_ONLY)
     draw = OCCLUSIONS[kind]
     out = {}
     for path, m in marks.items():
@@ -160,7 +176,7 @@ def taiwanese(args) -> dict | None:
         rec = Recognizer(model=None, points=points, align=ALIGN[points])
         t = time.perf_counter()
         variants = {"none": {s.path: p for s, p in rec.extract_all(ds.samples)}}
-        for kind in args.occlusions:
+        for kind in _kinds(args)[1:]:
             variants[kind] = occluded_features(rec, marks, kind)
         print(f"\n== {points} points{' (aligned)' if ALIGN[points] else ''}: taiwanese 55/45 by person, trained "
               f"unoccluded, {args.seeds} seeds (features {time.perf_counter() - t:.0f} s) ==", flush=True)
@@ -183,12 +199,20 @@ def taiwanese(args) -> dict | None:
     return out
 
 
+def _kinds(args) -> list[str]:
+    """"none", then each occlusion asked for, with the cascade-only run after those of CASCADE_ONLY."""
+    kinds = ["none"]
+    for kind in args.occlusions:
+        kinds += [kind, cascade_only(kind)] if kind in CASCADE_ONLY else [kind]
+    return kinds
+
+
 def _print_table(res: dict) -> None:
     cols = ["measured", *ANSWERS, "au_distances_roi1", "au_distances_roi2", "au_regional_roi1", "au_regional_roi2"]
     names = ["measured", *ANSWERS, "AU1 dist", "AU2 dist", "AU1 reg", "AU2 reg"]
-    print("  " + f"{'occlusion':12s}" + "".join(f"{n:>10s}" for n in names))
+    print("  " + f"{'occlusion':20s}" + "".join(f"{n:>10s}" for n in names))
     for kind, m in res.items():
-        print("  " + f"{kind:12s}" + "".join(f"{m[c]:10.1%}" if c in m else f"{'':>10s}" for c in cols))
+        print("  " + f"{kind:20s}" + "".join(f"{m[c]:10.1%}" if c in m else f"{'':>10s}" for c in cols))
 
 
 def london(args) -> dict | None:
@@ -199,8 +223,10 @@ def london(args) -> dict | None:
     images = [(p, "neutral") for p in sorted((root / "neutral").glob("*.jpg"))[: args.limit or None]] + \
              [(p, "happy") for p in sorted((root / "smiling").glob("*.jpg"))[: args.limit or None]]
     marks = placements([str(p) for p, _ in images])
-    models = {path.name: Recognizer(path) for path in (default_model_path("contour"), default_model_path("landmarks"))}
-    kinds = ("none", *args.occlusions)
+    paths = (default_model_path("contour"), default_model_path("landmarks"))
+    models = {path.name: Recognizer(path) for path in paths}
+    haar_only = {path.name: Recognizer(path, detector=HAAR_ONLY) for path in paths}
+    kinds = _kinds(args)
     # [found, 7-class right, neutral vs happy right] per model and occlusion; each image is read
     # once and drawn on once per occlusion, for both models.
     counts = {key: {kind: [0, 0, 0] for kind in kinds} for key in models}
@@ -209,9 +235,11 @@ def london(args) -> dict | None:
         if isinstance(m, StepError):
             continue
         img = read_image(str(p))
+        drawn = {"none": img, **{kind: OCCLUSIONS[kind](img, m) for kind in args.occlusions}}
         for kind in kinds:
-            shown = img if kind == "none" else OCCLUSIONS[kind](img, m)
-            for key, rec in models.items():
+            alone = kind.endswith(", cascade only")
+            shown = drawn[kind.removesuffix(", cascade only")]
+            for key, rec in (haar_only if alone else models).items():
                 try:
                     r = rec.recognize(shown, max_faces=1)
                 except StepError:
@@ -228,7 +256,7 @@ def london(args) -> dict | None:
         out[key] = {}
         for kind, (found, seven, two) in per_kind.items():
             out[key][kind] = {"measured": found / n, "seven_class": seven / n, "neutral_vs_happy": two / n}
-            print(f"  {key:22s} {kind:12s} measured {found / n:6.1%}  7-class {seven / n:6.1%}  "
+            print(f"  {key:22s} {kind:20s} measured {found / n:6.1%}  7-class {seven / n:6.1%}  "
                   f"neutral vs happy {two / n:6.1%}", flush=True)
     return out
 

@@ -52,6 +52,9 @@ class DetectorOptions:
     retry : where the search finds nothing on the shrunk image, search again at the thesis's 10%
         scale steps on an image twice as large (6 of the 204 frl_london faces are found only so;
         it costs time only where the first search failed).
+    fallback : where the cascade (and its retry) finds nothing, take the faces of BlazeFace, a
+        neural detector, as the boxes the cascade would give (emrec.blazeface): masked faces,
+        which the cascade hardly ever finds, and 2 of the 1,232 taiwanese images. Off in thesis().
     """
 
     scale_factor: float = 1.2
@@ -59,6 +62,7 @@ class DetectorOptions:
     min_face_fraction: float = 0.2
     detection_min_px: int | None = 24
     retry: bool = True
+    fallback: bool = True
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
@@ -70,7 +74,7 @@ class DetectorOptions:
         The default options find the same faces (on taiwanese and London images: 8 misses in
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
-        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None)
+        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False)
 
 
 def check_min_face(fraction: float) -> float:
@@ -134,6 +138,8 @@ class Face:
     rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     detected : every face the detector found, as input-pixel boxes, largest first.
+    found_by : the detector that found the faces: "haar" (the thesis's cascade), "blazeface" (the
+        fallback, DetectorOptions.fallback) or "given" (a box passed to acquire_face).
     input_greys : the input's grey and equalised grey images (for a second, aligned pass).
     grey and frame may be given as zero-argument functions: they are made on first use
     (_Deferred). dataclasses.replace reads every field, and so makes them.
@@ -147,6 +153,7 @@ class Face:
     rotation: float = 0.0
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
+    found_by: str = "haar"
     input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
@@ -273,6 +280,34 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions())
     return sorted(boxes, key=lambda b: b.area, reverse=True)
 
 
+def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
+    """BlazeFace's faces as the Haar cascade's boxes (emrec.blazeface), input pixels, largest
+    first; none smaller than the cascade would have searched (options.min_face_fraction)."""
+    from . import blazeface  # imported here: LiteRT is loaded only where the cascade failed
+
+    min_side = max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
+    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey))]
+    return sorted((b for b in boxes if b.w >= min_side), key=lambda b: b.area, reverse=True)
+
+
+#: find_faces's searches: the cascade then the fallback where DetectorOptions.fallback is on, or one of them.
+SEARCHES = ("both", "cascade", "fallback")
+
+
+def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), search: str = "both") -> tuple[list[Box], str]:
+    """The faces of an equalised grey image, largest first, and who found them ("haar" or
+    "blazeface", Face.found_by). search "both": the cascade, then where it finds none and
+    options.fallback is on, the fallback; "cascade" or "fallback": that one alone (the
+    Recognizer's rotated search tries the cascade at every tilt before the fallback)."""
+    if search not in SEARCHES:
+        raise ValueError(f"search must be one of {', '.join(SEARCHES)}, not {search!r}")
+    if search != "fallback":
+        faces = detect_faces(grey, options)
+        if faces or search == "cascade" or not options.fallback:
+            return faces, "haar"
+    return fallback_faces(grey, options), "blazeface"
+
+
 def closest_face(faces: list[Box]) -> Box:
     """Algorithm 2, "Detection of the closest face", compared by area.
 
@@ -336,6 +371,8 @@ def acquire_face(
     box: Box | None = None,
     greys: tuple[np.ndarray, np.ndarray] | None = None,
     detected: tuple[Box, ...] | None = None,
+    found_by: str = "given",
+    search: str = "both",
 ) -> Face:
     """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions.
 
@@ -345,6 +382,8 @@ def acquire_face(
         about the face's centre leaves that centre, and so the box, where it was.
     greys : the input's grey and equalised grey images, where already made (a second pass).
     detected : Face.detected where known already (a second pass keeps the first pass's).
+    found_by : Face.found_by where a box is given (a second pass keeps the first pass's).
+    search : which detectors look for the face (find_faces).
 
     The 270x300 face (Face.grey) and, where turned, the frame are made on first use; a face too
     small for the normalisation raises here all the same.
@@ -379,7 +418,7 @@ def acquire_face(
             grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
     if box is None:
-        faces = detect_faces(grey, options)
+        faces, found_by = find_faces(grey, options, search)
         box = closest_face(faces)
     else:
         faces = [box]
@@ -392,7 +431,7 @@ def acquire_face(
         detected = tuple(_input_box(frame_to_input, f) for f in faces)
     return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
                 rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
-                input_greys=greys)
+                found_by=found_by, input_greys=greys)
 
 
 def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:

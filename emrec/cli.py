@@ -180,8 +180,11 @@ def _face_line(face, stage: str = "thesis") -> str:
     which = "" if stage == "thesis" else f"{stage} stage; thesis: {face.emotions['distances']}, "
     r = face.au_codes.get("regional")
     regional = f"; regional: {r['roi1']}, {r['roi2']}" if r else ""
+    # A face only the fallback detector found is one the cascade couldn't see whole (a mask?):
+    # its answer may be read from an occluded face (docs/occlusion.md), so the line says so.
+    fallback = "; face found by the fallback detector" if face.face.get("detector") == "blazeface" else ""
     return (f"{face.emotion} ({which}angles: {face.emotion_by_angles}) "
-            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}{regional})")
+            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}{regional}){fallback}")
 
 
 def _print_unlabelled(ds) -> None:

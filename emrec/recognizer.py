@@ -243,7 +243,7 @@ def _face_dict(face: Face, box: Box | None = None) -> dict:
     extended = face.extended_box if box is None else extend_to_chin(box)
     box = box or face.box
     return {"box": face.input_box(box).to_list(), "extended_box": face.input_box(extended).to_list(),
-            "rotation": round(face.rotation, 2),
+            "rotation": round(face.rotation, 2), "detector": face.found_by,
             "corners": [[round(float(x), 1), round(float(y), 1)] for x, y in face.box_corners(extended)]}
 
 
@@ -383,25 +383,32 @@ class Recognizer:
         t = time.perf_counter()
         greys = input_greys(img)
         timings["face_acquisition"] = _ms(t)
+        # The fallback detector (DetectorOptions.fallback) comes after the cascade's every tilt:
+        # the contour step levels a tilted face by its contour eyes, which a tilted face's
+        # contours place badly (bench_rotation: at 25 degrees the fallback first found 83% of
+        # the faces with a point error of 0.24, the rotated cascade 92% with 0.12).
+        search = "cascade" if self.align and self.detector.fallback else "both"
         try:
-            return self._locate(img, timings, greys=greys)
+            return self._locate(img, timings, greys=greys, search=search)
         except StepError as exc:
             if not self.align or exc.step != STEP_FACE_DETECTION:
                 raise
             for rotation in SEARCH_ROTATIONS:
                 try:
-                    return self._locate(img, timings, rotation=rotation, greys=greys)
+                    return self._locate(img, timings, rotation=rotation, greys=greys, search=search)
                 except StepError as again:
                     if again.step != STEP_FACE_DETECTION:
                         raise
-            raise
+            if search == "both":
+                raise
+            return self._locate(img, timings, greys=greys, search="fallback")
 
     def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0,
-                greys: tuple[np.ndarray, np.ndarray] | None = None):
+                greys: tuple[np.ndarray, np.ndarray] | None = None, search: str = "both"):
         """Face acquisition, then _features: (face, contours, points, landmarks or None, the detection's Face)."""
         t = time.perf_counter()
         try:
-            detection = acquire_face(img, self.detector, rotation=rotation, greys=greys)
+            detection = acquire_face(img, self.detector, rotation=rotation, greys=greys, search=search)
         finally:  # a rotation of the search that finds no face is acquisition time too
             timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
         return (*self._features(img, detection, timings), detection)
@@ -490,11 +497,12 @@ class Recognizer:
         leaves it there, so the box keeps its size and is centred on the same input pixel.
         detected : the Face's detected (default: the box alone)."""
         if not rotation:
-            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys, detected=detected)
+            return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys, detected=detected,
+                                found_by=frame_face.found_by)
         centre = frame_face.box_corners(box).mean(axis=0)
         turned = Box(int(round(centre[0] - box.w / 2)), int(round(centre[1] - box.h / 2)), box.w, box.h)
         return acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
-                            box=turned, greys=frame_face.input_greys, detected=detected)
+                            box=turned, greys=frame_face.input_greys, detected=detected, found_by=frame_face.found_by)
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.

@@ -305,7 +305,7 @@ def test_a_face_the_shrunk_search_misses_is_found_by_the_retry():
     10% steps on a larger one finds it (6 of the 204 London faces)."""
     img = read_image(Path(__file__).parent / "fixtures_detection" / "london_005_neutral.jpg")
     with pytest.raises(StepError, match="no face"):
-        acquire_face(img, DetectorOptions(retry=False))
+        acquire_face(img, DetectorOptions(retry=False, fallback=False))
     face = acquire_face(img, DetectorOptions())
     assert 0.25 * 600 < face.box.w < 0.6 * 600
     assert 150 < face.box.x + face.box.w / 2 < 450

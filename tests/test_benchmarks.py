@@ -109,6 +109,8 @@ def test_bench_occlusion_scores_the_first_london_faces(tmp_path):
     res = _run_json(tmp_path, "bench_occlusion", "--seeds", "0", "--limit", "2")["london"]
     assert set(res) == {"model_contour.json", "model_landmarks.json"}
     for per_kind in res.values():
-        assert list(per_kind) == ["none", "wire_glasses", "glasses", "sunglasses", "mask"]
+        assert list(per_kind) == ["none", "wire_glasses", "glasses", "sunglasses", "mask", "mask, cascade only"]
         assert per_kind["none"]["measured"] == 1.0
+        # The fallback detector finds masked faces the cascade alone misses, never fewer.
+        assert per_kind["mask"]["measured"] >= per_kind["mask, cascade only"]["measured"]
         assert all(0.0 <= v <= m["measured"] <= 1.0 for m in per_kind.values() for k, v in m.items() if k != "measured")

@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from emrec import Recognizer
+from emrec.acquisition import DetectorOptions
 from emrec.errors import ModelError, StepError
 from emrec.groundtruth import read_tem
 from emrec.landmarks import MPEG4_FROM_IBUG
@@ -57,8 +58,13 @@ def test_alignment_levels_the_eyes(angle):
 
 def test_alignment_finds_faces_the_upright_cascade_misses():
     with pytest.raises(StepError, match="no face"):
-        Recognizer(model=None, points="landmarks", align=False).analyse(_rotated(25))
-    assert Recognizer(model=None, points="landmarks", align=True).analyse(_rotated(25)).face.rotation < -20
+        Recognizer(model=None, points="landmarks", align=False, detector=DetectorOptions(fallback=False)).analyse(_rotated(25))
+    # The rotated search's cascade finds it before the fallback detector is asked.
+    aligned = Recognizer(model=None, points="landmarks", align=True).analyse(_rotated(25))
+    assert aligned.face.rotation < -20 and aligned.face.found_by == "haar"
+    # Without the search the fallback detector finds it, upright.
+    upright = Recognizer(model=None, points="landmarks", align=False).analyse(_rotated(25))
+    assert upright.face.rotation == 0 and upright.face.found_by == "blazeface"
 
 
 def test_models_know_their_backend():

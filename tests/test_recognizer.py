@@ -337,8 +337,9 @@ def test_other_faces_of_a_rotated_search_frame(paste_faces):
     canvas, regions = paste_faces(2, tilt=40, width=1100)
     rec = Recognizer(points="landmarks", align=True)
     with pytest.raises(StepError, match="no face"):
-        Recognizer(points="landmarks", align=False).recognize(canvas)
+        Recognizer(points="landmarks", align=False, detector=DetectorOptions(fallback=False)).recognize(canvas)
     r = rec.recognize(canvas)
+    assert all(f.face["detector"] == "haar" for f in r.faces)  # the rotated search, before the fallback
     assert len(r.faces) == 2 and all(f.ok for f in r.faces), [f.error for f in r.faces]
     for f, region in zip(r.faces, regions):
         assert f.face["rotation"] == pytest.approx(-40, abs=6), f.face

@@ -1,0 +1,161 @@
+"""The fallback face detector: BlazeFace, where the thesis's Haar cascade finds no face.
+
+Not in the thesis; used only where the cascade (section 5.2.1, and its retry) has found nothing,
+so every face the cascade finds is acquired as before. The cascade misses faces it was never
+trained on: a surgical mask hides most faces from it (docs/occlusion.md: 1-7% of the masked
+faces found), and 2 of the 1,232 taiwanese images. BlazeFace (Bazarevsky et al. 2019, "BlazeFace:
+Sub-millisecond Neural Face Detection on Mobile GPUs"), MediaPipe's short-range model (Apache-2.0,
+a copy in emrec/data, ATTRIBUTION.md), finds all of them, masked or not (a 128x128 input, ~2 ms on
+one thread with LiteRT).
+
+Its box is not the cascade's (tighter, centred lower), and every later step was measured on the
+cascade's boxes (the normalisation's chin extension, the expression CNN's crop), so each
+detection is turned into the box the cascade would give, from its eye and mouth keypoints
+(haar_box). That is why it is a fallback and not the default: as the detector of every image
+the single stage lost 0.8 points on taiwanese and neutral vs happy on frl_london fell
+89.2% -> 86.8% (docs/accuracy.md, sixteenth session).
+"""
+
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+
+import cv2
+import numpy as np
+
+MODEL_FILE = "face_detection_short_range.tflite"
+#: Side of the network's square input, pixels.
+INPUT_SIZE = 128
+#: MediaPipe's face_detection_short_range_common.pbtxt: the SSD anchors' strides, the smallest
+#: score kept and the overlap above which detections are merged (weighted non-maximum suppression).
+STRIDES = (8, 16, 16, 16)
+MIN_SCORE = 0.5
+MERGE_IOU = 0.3
+#: The cascade's box from the keypoints, fitted by least squares to the Haar boxes of the 1,432
+#: taiwanese and frl_london images both detectors find (exploration, sixteenth session): its side
+#: is SIDE_PER_EYES eye distances plus SIDE_PER_MOUTH eye-to-mouth distances, its centre
+#: CENTRE_TOWARDS_MOUTH of the way from the eyes' midpoint to the mouth. The remaining
+#: difference, 1.5-2.6% of the side in the centre and 6% in the side, is mostly the cascade's
+#: own: its scale steps of 1.2 quantise the side.
+SIDE_PER_EYES = 1.597
+SIDE_PER_MOUTH = 0.906
+CENTRE_TOWARDS_MOUTH = 0.240
+
+_local = threading.local()
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One face BlazeFace found, in the input's pixels.
+
+    corners : (2, 2) its own box, top left and bottom right.
+    keypoints : (6, 2) the eyes (the one on the viewer's left first), the nose tip, the mouth's
+        centre and the two ear tragions.
+    score : the network's confidence, in (MIN_SCORE, 1].
+    """
+
+    corners: np.ndarray
+    keypoints: np.ndarray
+    score: float
+
+    def haar_box(self) -> tuple[int, int, int]:
+        """(x, y, side) of the square box the Haar cascade would give this face (see SIDE_PER_EYES)."""
+        eyes = (self.keypoints[0] + self.keypoints[1]) / 2.0
+        mouth = self.keypoints[3]
+        side = (SIDE_PER_EYES * float(np.linalg.norm(self.keypoints[0] - self.keypoints[1]))
+                + SIDE_PER_MOUTH * float(np.linalg.norm(mouth - eyes)))
+        centre = eyes + CENTRE_TOWARDS_MOUTH * (mouth - eyes)
+        return int(round(centre[0] - side / 2)), int(round(centre[1] - side / 2)), int(round(side))
+
+
+@lru_cache(maxsize=1)
+def anchors() -> np.ndarray:
+    """(896, 2) the SSD anchor centres in [0, 1] (MediaPipe's SsdAnchorsCalculator with the
+    short-range options: layers of the same stride share a grid, two anchors per layer a cell)."""
+    centres = []
+    i = 0
+    while i < len(STRIDES):
+        same = sum(1 for s in STRIDES[i:] if s == STRIDES[i])
+        cells = INPUT_SIZE // STRIDES[i]
+        grid = (np.arange(cells) + 0.5) / cells
+        xy = np.stack(np.meshgrid(grid, grid), axis=-1).reshape(-1, 2)
+        centres.append(np.repeat(xy, 2 * same, axis=0))
+        i += same
+    return np.vstack(centres).astype(np.float32)
+
+
+def _interpreter():
+    """The network, its input's and its two outputs' indices (boxes, scores), one per thread."""
+    made = getattr(_local, "interpreter", None)
+    if made is None:
+        from ai_edge_litert.interpreter import Interpreter
+
+        interpreter = Interpreter(model_path=str(resources.files("emrec") / "data" / MODEL_FILE), num_threads=1)
+        interpreter.allocate_tensors()
+        outputs = sorted(interpreter.get_output_details(), key=lambda o: -o["shape"][-1])  # 16 values, then 1
+        made = (interpreter, interpreter.get_input_details()[0]["index"], outputs[0]["index"], outputs[1]["index"])
+        _local.interpreter = made
+    return made
+
+
+def network_input(grey: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]]:
+    """The image padded to a square (black, centred, as MediaPipe letterboxes), shrunk to
+    INPUT_SIZE, grey in all three channels, scaled to [-1, 1]; with the square's side and the
+    padding (x, y) to map the network's coordinates back."""
+    h, w = grey.shape[:2]
+    side = max(h, w)
+    top, left = (side - h) // 2, (side - w) // 2
+    square = cv2.copyMakeBorder(grey, top, side - h - top, left, side - w - left, cv2.BORDER_CONSTANT, value=0)
+    small = cv2.resize(square, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
+    x = small.astype(np.float32) / 127.5 - 1.0
+    return np.repeat(x[:, :, None], 3, axis=2)[None], float(side), (float(left), float(top))
+
+
+def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    top_left = np.maximum(box[:2], boxes[:, :2])
+    bottom_right = np.minimum(box[2:], boxes[:, 2:])
+    inter = np.prod(np.clip(bottom_right - top_left, 0, None), axis=1)
+    area = lambda b: np.prod(b[..., 2:] - b[..., :2], axis=-1)  # noqa: E731
+    return inter / (area(box) + area(boxes) - inter)
+
+
+def decode(raw_boxes: np.ndarray, raw_scores: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
+    """The network's outputs, (896, 16) and (896,), as detections in [0, 1] of its input: (corners
+    (4,) x0 y0 x1 y1, keypoints (6, 2), score), the overlapping ones merged by their scores'
+    weights (MediaPipe's weighted non-maximum suppression), best first."""
+    scores = 1.0 / (1.0 + np.exp(-np.clip(raw_scores, -80.0, 80.0)))  # MediaPipe clips at 100; 80 fits float32
+    keep = np.flatnonzero(scores > MIN_SCORE)
+    if not len(keep):
+        return []
+    values = raw_boxes[keep].reshape(len(keep), -1, 2) / INPUT_SIZE
+    centre = values[:, 0] + anchors()[keep]
+    size = values[:, 1]
+    corners = np.hstack([centre - size / 2, centre + size / 2])
+    keypoints = values[:, 2:] + anchors()[keep][:, None]
+    scores = scores[keep]
+    order = np.argsort(-scores)
+    merged, left = [], np.ones(len(order), bool)
+    for i, k in enumerate(order):
+        if not left[i]:
+            continue
+        group = left & (_iou(corners[k], corners[order]) > MERGE_IOU)
+        left &= ~group
+        members = order[group]
+        weights = scores[members] / scores[members].sum()
+        merged.append((weights @ corners[members], np.tensordot(weights, keypoints[members], axes=1), float(scores[k])))
+    return merged
+
+
+def detect(grey: np.ndarray) -> list[Detection]:
+    """Every face BlazeFace finds in a grey image, input pixels, most confident first."""
+    x, side, (left, top) = network_input(grey)
+    interpreter, x_index, boxes_index, scores_index = _interpreter()
+    interpreter.set_tensor(x_index, x)
+    interpreter.invoke()
+    found = decode(interpreter.get_tensor(boxes_index)[0], interpreter.get_tensor(scores_index)[0, :, 0])
+    offset = np.array([left, top])
+    return [Detection(corners=c.reshape(2, 2) * side - offset, keypoints=k * side - offset, score=s)
+            for c, k, s in found]

@@ -1,0 +1,137 @@
+"""The fallback face detector (emrec.blazeface): BlazeFace where the Haar cascade finds nothing,
+as the box the cascade would give. Real LiteRT and OpenCV on the London fixtures (CC BY)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from emrec import Recognizer, blazeface
+from emrec.acquisition import Box, DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
+from emrec.errors import STEP_FACE_DETECTION, StepError
+from emrec.imageio import read_image
+from emrec.landmarks import detect_landmarks
+
+FIXTURES = Path(__file__).parent / "fixtures"
+FACES = sorted(FIXTURES.glob("london_*.jpg"))
+MASKED = FIXTURES / "london_003_neutral.jpg"  # masked, the cascade misses it (001 and 002 it finds)
+
+
+def iou(a: Box, b: Box) -> float:
+    ix = max(0, min(a.x + a.w, b.x + b.w) - max(a.x, b.x))
+    iy = max(0, min(a.y + a.h, b.y + b.h) - max(a.y, b.y))
+    return ix * iy / (a.area + b.area - ix * iy)
+
+
+def masked(img: np.ndarray) -> np.ndarray:
+    """A surgical mask drawn as bench_occlusion draws it: the jaw line from cheek to cheek closed
+    over the nose's ridge, filled light blue, from the unmasked face's 68 landmarks."""
+    grey = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    marks = detect_landmarks(grey, acquire_face(img).box)
+    out = img.copy()
+    outline = np.vstack([marks[1:16], marks[28:29]])
+    cv2.fillPoly(out, [np.round(outline).astype(np.int32)], (225, 205, 170), cv2.LINE_AA)
+    return out
+
+
+@pytest.fixture(scope="module")
+def masked_face() -> np.ndarray:
+    img = masked(read_image(MASKED))
+    # The premise: the cascade (and its retry) finds no face under the mask.
+    assert detect_faces(equalised_grey(img)) == []
+    return img
+
+
+def test_the_anchors_are_mediapipes_896_short_range_ones():
+    a = blazeface.anchors()
+    assert a.shape == (896, 2)
+    # 16x16 cells at stride 8, two anchors each, then 8x8 cells at stride 16, six anchors each.
+    np.testing.assert_allclose(a[:2], [[0.5 / 16, 0.5 / 16]] * 2)
+    np.testing.assert_allclose(a[512:518], [[0.5 / 8, 0.5 / 8]] * 6)
+    assert a.min() > 0 and a.max() < 1
+
+
+def test_overlapping_detections_merge_by_their_scores_and_weak_ones_are_dropped():
+    boxes = np.zeros((896, 16), np.float32)
+    scores = np.full(896, -10.0, np.float32)
+    # Two anchors of the same cell predict boxes 40 px wide about it, 4 px apart; a third elsewhere is weak.
+    boxes[0, :4] = (0, 0, 40, 40)
+    boxes[1, :4] = (4, 0, 40, 40)
+    boxes[600, :4] = (0, 0, 40, 40)
+    scores[0], scores[1], scores[600] = 3.0, 1.0, -1.0
+    found = blazeface.decode(boxes, scores)
+    assert len(found) == 1
+    corners, keypoints, score = found[0]
+    s0, s1 = 1 / (1 + np.exp(-3.0)), 1 / (1 + np.exp(-1.0))
+    centre_x = blazeface.anchors()[0, 0] + (4 / 128) * s1 / (s0 + s1)
+    np.testing.assert_allclose(corners, [centre_x - 20 / 128, 1 / 32 - 20 / 128, centre_x + 20 / 128, 1 / 32 + 20 / 128], atol=1e-6)
+    assert keypoints.shape == (6, 2)
+    assert score == pytest.approx(s0)
+    assert blazeface.decode(boxes, np.full(896, -10.0, np.float32)) == []
+
+
+@pytest.mark.parametrize("path", FACES, ids=lambda p: p.stem)
+def test_its_boxes_are_the_cascades_where_both_find_the_face(path):
+    grey = equalised_grey(read_image(path))
+    haar = detect_faces(grey)[0]
+    found = blazeface.detect(grey)
+    assert len(found) == 1 and found[0].score > 0.8
+    left, right = found[0].keypoints[:2]
+    assert left[0] < right[0]  # the eye on the viewer's left first
+    box = fallback_faces(grey)[0]
+    # Over the 1,432 taiwanese and London faces both find: median IoU 0.91, 1% under 0.73 (the
+    # cascade's sides come in steps of 1.2).
+    assert iou(box, haar) > 0.7, (box, haar)
+
+
+def test_a_masked_face_the_cascade_misses_is_found_by_the_fallback(masked_face):
+    with pytest.raises(StepError) as info:
+        acquire_face(masked_face, DetectorOptions(fallback=False))
+    assert info.value.step == STEP_FACE_DETECTION
+    face = acquire_face(masked_face)
+    assert face.found_by == "blazeface"
+    unmasked = acquire_face(read_image(MASKED))
+    assert unmasked.found_by == "haar"
+    assert iou(face.box, unmasked.box) > 0.75
+
+
+def test_the_result_says_which_detector_found_the_face(masked_face, tmp_path):
+    path = tmp_path / "masked.jpg"
+    cv2.imwrite(str(path), masked_face)
+    result = Recognizer().recognize(path)
+    assert result.face["detector"] == "blazeface"
+    assert result.emotion in ("neutral", "happy", "surprised", "sad", "fearful", "angry", "disgusted")
+    # The thesis's contour step finds the face too, and then no mouth under the mask: an error
+    # of that step, not a wrong answer.
+    with pytest.raises(StepError, match="no contour found for the mouth"):
+        Recognizer(points="contour").recognize(path)
+    assert Recognizer().recognize(FACES[0]).face["detector"] == "haar"
+    with pytest.raises(StepError, match="no face"):
+        Recognizer(detector=DetectorOptions(fallback=False)).recognize(path)
+
+
+def test_the_command_line_says_the_fallback_found_the_face(masked_face, tmp_path):
+    path = tmp_path / "masked.jpg"
+    cv2.imwrite(str(path), masked_face)
+    proc = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", str(path), str(FACES[0])],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    masked_line, plain_line = (line for line in proc.stdout.splitlines() if line.endswith(" ms"))
+    assert masked_line.startswith(f"{path}: ")
+    assert "face found by the fallback detector" in masked_line
+    assert "fallback" not in plain_line
+
+
+def test_the_thesis_detection_has_no_fallback():
+    assert DetectorOptions().fallback and not DetectorOptions.thesis().fallback
+
+
+def test_the_fallback_keeps_the_smallest_face_searched(masked_face):
+    grey = equalised_grey(masked_face)
+    side = fallback_faces(grey)[0].w
+    assert fallback_faces(grey, DetectorOptions(min_face_fraction=min(1.0, 1.05 * side / min(grey.shape)))) == []
