@@ -52,9 +52,10 @@ class DetectorOptions:
     retry : where the search finds nothing on the shrunk image, search again at the thesis's 10%
         scale steps on an image twice as large (6 of the 204 frl_london faces are found only so;
         it costs time only where the first search failed).
-    fallback : where the cascade (and its retry) finds nothing, take the faces of BlazeFace, a
-        neural detector, as the boxes the cascade would give (emrec.blazeface): masked faces,
-        which the cascade hardly ever finds, and 2 of the 1,232 taiwanese images. Off in thesis().
+    fallback : where the cascade (its retry, and with the Recognizer's alignment its rotated
+        search) finds nothing, take the faces of BlazeFace, a neural detector, as the boxes the
+        cascade would give (emrec.blazeface): masked faces, which the cascade hardly ever finds,
+        and 2 of the 1,232 taiwanese images. Off in thesis().
     """
 
     scale_factor: float = 1.2

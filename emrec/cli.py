@@ -31,8 +31,11 @@ def _progress(enabled: bool, desc: str, unit: str = "img"):
 
 
 def _recognizer(args) -> Recognizer:
-    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage,
-                      detector=DetectorOptions(min_face_fraction=args.min_face))
+    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage, detector=_detector(args))
+
+
+def _detector(args) -> DetectorOptions:
+    return DetectorOptions(min_face_fraction=args.min_face, fallback=not args.no_fallback)
 
 
 def min_face_argument(text: str) -> float:
@@ -47,6 +50,12 @@ def add_min_face(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--min-face", type=min_face_argument, default=DetectorOptions.min_face_fraction, metavar="SHARE",
                         help="smallest face searched, as a share of the image's shorter side (default "
                              f"{DetectorOptions.min_face_fraction}; 0.1: faces half as large, ~1.8x the time)")
+
+
+def add_no_fallback(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--no-fallback", action="store_true",
+                        help="the Haar cascade alone, as the thesis detected faces: no fallback detector "
+                             "(BlazeFace) where it finds none")
 
 
 def cmd_recognize(args) -> int:
@@ -205,8 +214,7 @@ def cmd_train(args) -> int:
     ds = load_dataset(args.data)
     print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
     _print_unlabelled(ds)
-    rec = Recognizer(model=None, points=args.points or "contour", align=args.align,
-                     detector=DetectorOptions(min_face_fraction=args.min_face))
+    rec = Recognizer(model=None, points=args.points or "contour", align=args.align, detector=_detector(args))
     report = rec.train(
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,
@@ -280,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--points", choices=POINT_BACKENDS, help="feature-point backend (default: the model's)")
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     add_min_face(r)
+    add_no_fallback(r)
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")
@@ -299,6 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "or the single-phase classifier (all three are trained)")
     t.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_min_face(t)
+    add_no_fallback(t)
     t.set_defaults(func=cmd_train)
 
     e = sub.add_parser("evaluate", help="confusion matrix and per-class metrics on a labelled image set")
@@ -310,6 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage (default: the model's; all are evaluated)")
     e.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     add_min_face(e)
+    add_no_fallback(e)
     e.set_defaults(func=cmd_evaluate)
 
     # The interfaces register their own commands; each keeps its heavy imports (FastAPI, rclpy,

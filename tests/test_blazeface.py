@@ -125,6 +125,10 @@ def test_the_command_line_says_the_fallback_found_the_face(masked_face, tmp_path
     assert masked_line.startswith(f"{path}: ")
     assert "face found by the fallback detector" in masked_line
     assert "fallback" not in plain_line
+    # --no-fallback: the cascade alone, as the thesis detected faces; the masked face is an error.
+    alone = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", "--no-fallback", str(path)],
+                           capture_output=True, text=True, timeout=300)
+    assert alone.stdout.strip() == f"{path}: error: face detection failed: no face found", (alone.stdout, alone.stderr)
 
 
 def test_the_thesis_detection_has_no_fallback():

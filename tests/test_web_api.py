@@ -205,6 +205,7 @@ def test_recognize_an_upload_returns_the_result_of_the_core(client, sample_bytes
     assert all(set(codes) == {"roi1", "roi2"} for codes in d["au_codes"].values())
     assert set(d["points"]) == set(POINT_IDS)
     assert d["image_size"] == [800, 800]
+    assert d["face"]["detector"] == "haar"  # the thesis's cascade found it (emrec.blazeface is the fallback)
     x, y, w, h = d["face"]["extended_box"]
     for px, py in d["points"].values():  # input-image pixels, inside the chin-extended face
         assert x - 1 <= px <= x + w + 1 and y - 1 <= py <= y + h + 1

@@ -205,6 +205,20 @@ def test_overview_no_face_is_shown_in_words(page, tmp_path):
     sync_api.expect(page.locator("#overview-result")).to_be_hidden()
 
 
+def test_overview_says_a_face_was_found_by_the_fallback_detector(page, tmp_path):
+    import cv2
+
+    from emrec.imageio import read_image
+    from test_blazeface import MASKED, masked  # noqa: E402  (the tests folder: a mask the cascade misses)
+
+    path = tmp_path / "masked.jpg"
+    cv2.imwrite(str(path), masked(read_image(MASKED)))
+    page.set_input_files("#file-input", str(path))
+    page.click("#start-afers")
+    sync_api.expect(page.locator("#overview-result")).to_be_visible()
+    sync_api.expect(page.locator("#status")).to_contain_text("found by the fallback detector (BlazeFace)")
+
+
 def test_overview_drag_and_drop(page, fixture_images):
     data = list(fixture_images[1].read_bytes())
     transfer = page.evaluate_handle(

@@ -256,7 +256,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       setStatus(`Recognised ${result.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage}); ` +
                 `the thesis's SVMs: ${$("emotion-distances").textContent} (distance parameters), ` +
                 `${result.emotion_by_angles} (angle parameters)` +
-                (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue.` : "."));
+                (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue.` : ".") +
+                // A face only the fallback detector found may be occluded (docs/occlusion.md).
+                (result.face.detector === "blazeface"
+                  ? " The face was found by the fallback detector (BlazeFace): the Haar cascade saw no whole face." : ""));
     } catch (e) {
       show($("overview-result"), false);
       showError("overview-error", e);
