@@ -12,20 +12,15 @@ import numpy as np
 import pytest
 
 from emrec import Recognizer, blazeface
-from emrec.acquisition import Box, DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
+from emrec.acquisition import DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
 from emrec.errors import STEP_FACE_DETECTION, StepError
 from emrec.imageio import read_image
 from emrec.landmarks import detect_landmarks
+from test_acquisition import iou  # noqa: E402  (the tests folder)
 
 FIXTURES = Path(__file__).parent / "fixtures"
 FACES = sorted(FIXTURES.glob("london_*.jpg"))
 MASKED = FIXTURES / "london_003_neutral.jpg"  # masked, the cascade misses it (001 and 002 it finds)
-
-
-def iou(a: Box, b: Box) -> float:
-    ix = max(0, min(a.x + a.w, b.x + b.w) - max(a.x, b.x))
-    iy = max(0, min(a.y + a.h, b.y + b.h) - max(a.y, b.y))
-    return ix * iy / (a.area + b.area - ix * iy)
 
 
 def masked(img: np.ndarray) -> np.ndarray:
