@@ -1,7 +1,8 @@
 """The fallback face detector: BlazeFace, where the thesis's Haar cascade finds no face.
 
-Not in the thesis; used only where the cascade (section 5.2.1, and its retry) has found nothing,
-so every face the cascade finds is acquired as before. The cascade misses faces it was never
+Not in the thesis; used only where the cascade (section 5.2.1, its retry, and with the rotation
+alignment its rotated search) has found nothing, so every face the cascade finds is acquired as
+before. The cascade misses faces it was never
 trained on: a surgical mask hides most faces from it (docs/occlusion.md: 1-7% of the masked
 faces found), and 2 of the 1,232 taiwanese images. BlazeFace (Bazarevsky et al. 2019, "BlazeFace:
 Sub-millisecond Neural Face Detection on Mobile GPUs"), MediaPipe's short-range model (Apache-2.0,
@@ -11,9 +12,9 @@ one thread with LiteRT).
 Its box is not the cascade's (tighter, centred lower), and every later step was measured on the
 cascade's boxes (the normalisation's chin extension, the expression CNN's crop), so each
 detection is turned into the box the cascade would give, from its eye and mouth keypoints
-(haar_box). That is why it is a fallback and not the default: as the detector of every image
-the single stage lost 0.8 points on taiwanese and neutral vs happy on frl_london fell
-89.2% -> 86.8% (docs/accuracy.md, sixteenth session).
+(haar_box). Even so, as the detector of every image (~5 ms faster than the cascade) it cost the
+single stage 0.8 points on taiwanese and frl_london's neutral vs happy 89.2% -> 86.8%
+(docs/accuracy.md, sixteenth session): so it is the fallback, not the detector.
 """
 
 from __future__ import annotations
