@@ -148,6 +148,7 @@ def test_a_row_fills_every_column(schema, recognised):
     assert [n for n, v in row.items() if v is None] == ["error_step", "error_reason"]
     assert (row["file"], row["face"], row["success"]) == ("x.jpg", 0, True)
     assert [row["face_x"], row["face_y"], row["face_w"], row["face_h"]] == result.face["box"]
+    assert row["face_detector"] == result.face["detector"] == "haar"
     assert [row[f"x_{p}"] for p in POINT_IDS] == [result.points[p][0] for p in POINT_IDS]
     assert row["au_code_angles_roi2"] == result.au_codes["angles"]["roi2"]
     assert row["au_code_regional_roi1"] == result.au_codes["regional"]["roi1"]

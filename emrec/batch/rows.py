@@ -20,6 +20,8 @@ faces_found                    int32        number of faces the detector found (
 face_x, face_y, face_w, face_h int32        the face box in input pixels (Result.faces[face].face["box"])
 extended_x ... extended_h      int32        the box extended over the chin (its face["extended_box"])
 face_rotation                  float64      degrees the face was turned by to level its eyes (alignment)
+face_detector                  string       who found the face: haar (the thesis's cascade) or blazeface
+                                            (the fallback, where the cascade found none; emrec.blazeface)
 emotion                        string       the emotion of the model's emotion stage (Result.emotion)
 emotion_stage                  string       that stage: thesis, fusion or single (emrec.emotion)
 emotion_{answer}               string       every answer: by distances, by angles (the thesis's stage),
@@ -84,6 +86,7 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     *((f"face_{c}", pa.int32()) for c in _BOX),
     *((f"extended_{c}", pa.int32()) for c in _BOX),
     ("face_rotation", pa.float64()),
+    ("face_detector", pa.string()),
     ("emotion", pa.string()),
     ("emotion_stage", pa.string()),
     *((f"emotion_{answer}", pa.string()) for answer in EMOTION_ANSWERS),
@@ -152,6 +155,7 @@ def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
     row.update(zip((f"face_{c}" for c in _BOX), face.face["box"]))
     row.update(zip((f"extended_{c}" for c in _BOX), face.face["extended_box"]))
     row["face_rotation"] = face.face.get("rotation")
+    row["face_detector"] = face.face.get("detector")
     if error:
         return row
     row["emotion"] = face.emotion
