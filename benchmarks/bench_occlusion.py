@@ -123,10 +123,8 @@ OCCLUSIONS = {"wire_glasses": wire_glasses, "glasses": glasses, "sunglasses": su
 #: Occlusions measured a second time with the Haar cascade alone (no fallback detector).
 CASCADE_ONLY = ("mask",)
 HAAR_ONLY = DetectorOptions(fallback=False)
-
-
-def cascade_only(kind: str) -> str:
-    return f"{kind}, cascade only"
+#: The name of such a second run: "mask, cascade only".
+ALONE = ", cascade only"
 
 
 def placements(paths) -> dict[str, np.ndarray | StepError]:
@@ -145,8 +143,8 @@ def placements(paths) -> dict[str, np.ndarray | StepError]:
 def occluded_features(rec: Recognizer, marks: dict, kind: str) -> dict:
     """Every image's parameters under one occlusion (or its StepError), keyed by path; a kind
     "X, cascade only" is occlusion X with the Haar cascade alone."""
-    if kind.endswith(", cascade only"):
-        kind = kind.removesuffix(", cascade only")
+    if kind.endswith(ALONE):
+        kind = kind.removesuffix(ALONE)
         rec = Recognizer(model=None, points=rec.points, align=rec.align, detector=HAAR_ONLY)
     draw = OCCLUSIONS[kind]
     out = {}
@@ -203,7 +201,7 @@ def _kinds(args) -> list[str]:
     """"none", then each occlusion asked for, with the cascade-only run after those of CASCADE_ONLY."""
     kinds = ["none"]
     for kind in args.occlusions:
-        kinds += [kind, cascade_only(kind)] if kind in CASCADE_ONLY else [kind]
+        kinds += [kind, kind + ALONE] if kind in CASCADE_ONLY else [kind]
     return kinds
 
 
@@ -237,8 +235,8 @@ def london(args) -> dict | None:
         img = read_image(str(p))
         drawn = {"none": img, **{kind: OCCLUSIONS[kind](img, m) for kind in args.occlusions}}
         for kind in kinds:
-            alone = kind.endswith(", cascade only")
-            shown = drawn[kind.removesuffix(", cascade only")]
+            alone = kind.endswith(ALONE)
+            shown = drawn[kind.removesuffix(ALONE)]
             for key, rec in (haar_only if alone else models).items():
                 try:
                     r = rec.recognize(shown, max_faces=1)

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from emrec import Recognizer, blazeface
+from emrec import EMOTIONS, Recognizer, blazeface
 from emrec.acquisition import DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
 from emrec.errors import STEP_FACE_DETECTION, StepError
 from emrec.imageio import read_image
@@ -100,7 +100,7 @@ def test_the_result_says_which_detector_found_the_face(masked_face, tmp_path):
     cv2.imwrite(str(path), masked_face)
     result = Recognizer().recognize(path)
     assert result.face["detector"] == "blazeface"
-    assert result.emotion in ("neutral", "happy", "surprised", "sad", "fearful", "angry", "disgusted")
+    assert result.emotion in EMOTIONS
     # The thesis's contour step finds the face too, and then no mouth under the mask: an error
     # of that step, not a wrong answer.
     with pytest.raises(StepError, match="no contour found for the mouth"):
