@@ -155,6 +155,8 @@ class Result:
         is there with its error, never raised (the closest face's failure is raised, as before).
         In JSON a list of dicts with the top-level keys of a face plus "error" (null on success).
         (It used to be the list of boxes only; a face's box is now faces[i]["face"]["box"].)
+    image : the input as recognised, 8-bit BGR (the file decoded once: a caller that shows or
+        annotates it needs no second read); not in JSON.
     faces_found : how many faces the detector found (more than len(faces) where recognize was
         given max_faces).
     timings_ms : the image's, every face's stages summed into the same stages.
@@ -177,6 +179,7 @@ class Result:
     emotion_stage: str = "thesis"
     emotions: dict[str, str] = field(default_factory=dict)
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
+    image: np.ndarray | None = field(default=None, repr=False, compare=False)
 
     def to_dict(self) -> dict:
         d = {"source": self.source, "emotion_stage": self.emotion_stage, **{k: getattr(self, k) for k in FACE_FIELDS}}
@@ -278,15 +281,17 @@ class Recognizer:
         if points is not None and points not in POINT_BACKENDS:
             raise ValueError(f"points must be one of {', '.join(POINT_BACKENDS)}, not {points!r}")
         self._emotion_cache: dict[tuple[int, int], tuple[str, dict]] = {}
+        #: The file the model was loaded from (None for a model given as an object, or none).
+        self.model_path: Path | None = None
         if isinstance(model, EmrecModel) or model is None:
             self.model = model
         elif isinstance(model, str) and model == "default":
             path = default_model_path(points)
             if not path.exists():
                 raise ModelError(f"the default model {path} is missing from this installation; train one with 'emrec train'")
-            self.model = EmrecModel.load(path)
+            self.model, self.model_path = EmrecModel.load(path), path
         else:
-            self.model = EmrecModel.load(model)
+            self.model, self.model_path = EmrecModel.load(model), Path(model).resolve()
         trained = self.model.metadata if self.model is not None else {}
         if points is not None and trained.get("points", points) != points:
             raise ModelError(f"the model was trained on {trained['points']} points; it can't classify {points} points")
@@ -661,7 +666,7 @@ class Recognizer:
             step_imgs = step_images(a.image, a.face, a.contours, a.points)
         return Result(source=source, **{k: getattr(closest, k) for k in FACE_FIELDS}, faces=faces,
                       faces_found=len(a.detection.faces) if a.detection is not None else 1,
-                      timings_ms=timings, emotion_stage=self.emotion_stage, steps=step_imgs)
+                      timings_ms=timings, emotion_stage=self.emotion_stage, steps=step_imgs, image=a.image)
 
     def _recognize_other(self, first: Analysis, box: Box, source: str | None, timings: dict) -> FaceResult:
         """A face other than the closest: its FaceResult, with its error where a step failed.

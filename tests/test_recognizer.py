@@ -63,12 +63,15 @@ def test_result_serialises_to_json(recognizer):
     assert d["source"].endswith("london_001_neutral.jpg")
     assert isinstance(d["aus"]["distances"]["roi2"], list)
     assert len(d["distances"]) == 18 and len(d["angles"]) == 14  # 8 + 8 distances, 8 + 4 angles, 2 wrinkle states each
+    # The decoded input rides along for callers that show it, outside the JSON.
+    assert (r.image == read_image(FIXTURES / "london_001_neutral.jpg")).all() and "image" not in d
 
 
 def test_recognize_an_array_equals_recognize_the_file(recognizer):
     path = FIXTURES / "london_002_happy.jpg"
     a, b = recognizer.recognize(path), recognizer.recognize(read_image(path))
     assert a.emotion == b.emotion and a.points == b.points and b.source is None
+    assert (a.image == b.image).all()
 
 
 def test_step_images_of_the_detailed_view(recognizer):

@@ -379,6 +379,24 @@ def test_worker_posts_each_input_and_its_result_to_the_gui_feed(recognizer, bad_
     assert (png == first.image).all() and feed.image_png(second.id) is None and feed.image_png(99) is None
 
 
+def test_worker_decodes_a_path_once_for_recognition_and_its_image_outputs(recognizer, monkeypatch):
+    """With the annotated image and the GUI's feed on, the file is decoded once: the image
+    outputs get the pixels the recognizer read (Result.image), not a second read of the file."""
+    from emrec import imageio
+    from emrec.web.rosfeed import RosFeed
+
+    decoded, real = [], imageio.decode_image
+    monkeypatch.setattr(imageio, "decode_image", lambda data, source=None: decoded.append(source) or real(data, source))
+    feed, c, annotated = RosFeed(), Collect(), []
+    w = RecognitionWorker(NodeConfig.from_values({}), recognizer,
+                          Outputs(c.emotions.append, c.results.append, lambda img, header: annotated.append(img), feed.post), c)
+    message = w.process(PathRequest(str(sample_image_path()), time.monotonic()))
+    assert message["ok"] and decoded == [str(sample_image_path())]
+    raw = read_image(sample_image_path())
+    shown, = feed.since(0)
+    assert (shown.image == raw).all() and annotated[0].shape == raw.shape and (annotated[0] != raw).any()
+
+
 def test_gui_feed_keeps_the_newest_events():
     from emrec.web.rosfeed import RosFeed
 
@@ -867,10 +885,14 @@ def test_the_gui_serves_the_nodes_model_and_trains_beside_a_shipped_one(tmp_path
     from emrec.ros.gui import NodeGui
 
     monkeypatch.chdir(tmp_path)
-    service = NodeGui(NodeConfig.from_values({"gui": "8123", "points": "contour"}))._server.config.app.state.service
+    config = NodeConfig.from_values({"gui": "8123", "points": "contour"})
+    node = common.make_recognizer(config)
+    service = NodeGui(config, node)._server.config.app.state.service
     assert service.model_path == default_model_path("contour")
+    assert service.recognizer.model is node.model  # the node's model, not a second copy
     assert service.model_out == tmp_path / "emrec_model.json"
     own = tmp_path / "mine.json"
-    Recognizer(points="contour").model.save(own)
-    service = NodeGui(NodeConfig.from_values({"gui": "8123", "model": str(own)}))._server.config.app.state.service
+    node.model.save(own)
+    config = NodeConfig.from_values({"gui": "8123", "model": str(own)})
+    service = NodeGui(config, common.make_recognizer(config))._server.config.app.state.service
     assert service.model_path == service.model_out == own  # as `emrec serve --model mine.json`

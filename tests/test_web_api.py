@@ -156,6 +156,24 @@ def test_health_config_and_model(client, root):
     assert c["training_defaults"] == {"points": "landmarks", "align": True, "emotion_stage": "single"}
 
 
+def test_training_never_writes_over_a_shipped_model(tmp_path, monkeypatch):
+    """`emrec serve --model` naming the shipped contour model serves it and trains to
+    ./emrec_model.json, as for the shipped default; a model given as an object with the file it
+    came from is served as that file, shared, not loaded again."""
+    from emrec.recognizer import Recognizer, default_model_path
+    from emrec.web.service import Service
+
+    monkeypatch.chdir(tmp_path)
+    contour = default_model_path("contour")
+    by_file = Service(contour)
+    assert by_file.model_path == contour and by_file.model_out == tmp_path / "emrec_model.json"
+    node = Recognizer(points="contour")
+    assert node.model_path == contour
+    shared = Service(node.model, model_file=node.model_path)
+    assert shared.recognizer.model is node.model and shared.model_path == contour
+    assert shared.model_out == tmp_path / "emrec_model.json" and shared.model_info()["shipped_default"]
+
+
 def test_the_page_and_its_files_are_served_with_a_strict_policy(client):
     page = client.get("/")
     assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..acquisition import DetectorOptions, parse_min_face
 from ..errors import STEP_READ, EmrecError, StepError
-from ..imageio import read_image, to_bgr8
+from ..imageio import to_bgr8
 from ..roots import RootFolders
 from ..steps import annotate
 
@@ -572,8 +572,7 @@ class RecognitionWorker:
             if kind == "path":
                 file = self._check_file(request.text)
                 result = self.recognizer.recognize(file)
-                if self.outputs.image is not None or self.outputs.feed is not None:
-                    image = read_image(file)
+                image = result.image  # the file as decoded for recognition, for the image outputs
             else:
                 file = None
                 image = image_to_bgr(request.frame)

@@ -3,9 +3,9 @@ which "the GUI opens", and its "Image path received via ROS message".
 
 The thesis's GUI was the node. emrec's node and its web GUI (`emrec serve`) are separate, so that a
 robot's node needs no web server; the node's `gui` parameter serves the GUI from the node's own
-process, on the node's model, data roots and smallest face, and posts every input and the result it published to
-the GUI's feed (emrec.web.rosfeed), which the Overview shows as it arrives. No ROS import: both
-nodes use it.
+process, on the node's model (the node's recognizer's, shared, not loaded a second time), data
+roots and smallest face, and posts every input and the result it published to the GUI's feed
+(emrec.web.rosfeed), which the Overview shows as it arrives. No ROS import: both nodes use it.
 """
 
 from __future__ import annotations
@@ -16,26 +16,15 @@ import time
 from ..web.cli import PUBLIC_WARNING, allowed_hosts, is_loopback
 from .common import NodeConfig, ParameterError
 
-#: Where training in the GUI writes its model when the node serves a shipped one.
-DEFAULT_MODEL_OUT = "emrec_model.json"
 #: Seconds the server may take to start listening before the node gives up.
 START_TIMEOUT_S = 20.0
-
-
-def _model_file(config: NodeConfig) -> str:
-    """The model the node recognises with (make_recognizer): its `model` parameter, where that is
-    "default" the shipped model of its `points` (the contour model for "contour")."""
-    from ..recognizer import default_model_path
-
-    if config.model == "default" and config.points:
-        return str(default_model_path(config.points))
-    return config.model
 
 
 class NodeGui:
     """uvicorn serving emrec's web app on a thread of the node's process."""
 
-    def __init__(self, config: NodeConfig):
+    def __init__(self, config: NodeConfig, recognizer):
+        """recognizer: the node's (make_recognizer); the GUI serves its model."""
         if config.gui is None:
             raise ValueError("the node's gui parameter is not set")
         try:
@@ -51,9 +40,8 @@ class NodeGui:
         try:
             # Training in the GUI writes the model file it serves, as `emrec serve` does, but never
             # a shipped one: that goes to ./emrec_model.json, as `emrec serve` without --model.
-            app = create_app(_model_file(config), data_roots=config.data_roots, min_face=config.min_face,
-                             model_out=DEFAULT_MODEL_OUT if config.model == "default" else None,
-                             ros_feed=self.feed, allowed_hosts=allowed_hosts(self.host))
+            app = create_app(recognizer.model, model_file=recognizer.model_path, data_roots=config.data_roots,
+                             min_face=config.min_face, ros_feed=self.feed, allowed_hosts=allowed_hosts(self.host))
         except ValueError as exc:  # a data root that is not a folder (the node checked it already)
             raise ParameterError(f"gui: {exc}") from None
         self._server = uvicorn.Server(uvicorn.Config(app, host=self.host, port=self.port, log_level="warning",

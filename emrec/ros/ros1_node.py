@@ -124,7 +124,7 @@ def run(argv: list[str]) -> int:
                 encoding=msg.encoding, height=msg.height, width=msg.width, step=msg.step, data=msg.data,
                 is_bigendian=bool(msg.is_bigendian), header=common.header_dict(stamp.secs, stamp.nsecs, msg.header.frame_id)))
 
-        gui = NodeGui(config).start() if config.gui else None
+        gui = NodeGui(config, recognizer).start() if config.gui else None
         worker = common.RecognitionWorker(
             config, recognizer,
             common.Outputs(emotion=lambda text: emotion_pub.publish(String(data=text)),

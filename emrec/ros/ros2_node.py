@@ -51,7 +51,7 @@ class EmrecNode(Node):
         self._image_pub = (self.create_publisher(Image, common.ANNOTATED_TOPIC, ANNOTATED_QOS)
                            if self.config.publish_image else None)
         log = self.get_logger()
-        self.gui = NodeGui(self.config).start() if self.config.gui else None
+        self.gui = NodeGui(self.config, recognizer).start() if self.config.gui else None
         self.worker = common.RecognitionWorker(
             self.config, recognizer,
             common.Outputs(emotion=self._publish_text(self._emotion_pub), result=self._publish_text(self._result_pub),

@@ -142,6 +142,7 @@ def create_app(
     allowed_hosts: Iterable[str] | None = None,
     min_face: float | None = None,
     ros_feed: RosFeed | None = None,
+    model_file: str | os.PathLike | None = None,
 ) -> FastAPI:
     """The web GUI and REST API on a new `Service` (see its parameters).
 
@@ -150,9 +151,10 @@ def create_app(
     min_face: the detector's smallest face, a share of the shorter side (None: the default).
     ros_feed: what the emrec ROS node received, where the node serves this GUI beside it
         (emrec.web.rosfeed; GET /api/ros): the Overview shows each input as it arrives.
+    model_file: the file an EmrecModel `model` was loaded from (Service).
     """
     detector = DetectorOptions() if min_face is None else DetectorOptions(min_face_fraction=min_face)
-    service = Service(model, data_roots=data_roots, model_out=model_out,
+    service = Service(model, data_roots=data_roots, model_out=model_out, model_file=model_file,
                       max_upload_bytes=max_upload_bytes, max_pixels=max_pixels, detector=detector)
     app = FastAPI(
         title="emrec",

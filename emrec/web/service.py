@@ -173,6 +173,11 @@ class Job:
         }
 
 
+def _is_shipped(path: Path) -> bool:
+    """One of the models inside the package (training never writes over one)."""
+    return path in (default_model_path(p) for p in POINT_BACKENDS)
+
+
 def _model_info(rec: Recognizer, path: Path | None) -> dict:
     """The served model: its file, what it was trained on, and how the recognizer runs it (its
     backend, alignment and answering stage, as Recognizer reads them from the metadata)."""
@@ -180,7 +185,7 @@ def _model_info(rec: Recognizer, path: Path | None) -> dict:
         return {"trained": False, "file": str(path) if path else None}
     meta = rec.model.metadata
     return {"trained": True, "file": str(path) if path else None,
-            "shipped_default": path is not None and path in (default_model_path(p) for p in POINT_BACKENDS),
+            "shipped_default": path is not None and _is_shipped(path),
             "created": meta.get("created"), "trained_on": meta.get("trained_on"),
             "points": rec.points, "align": rec.align, "emotion_stage": rec.emotion_stage}
 
@@ -228,6 +233,9 @@ class Service:
     ----------
     model : "default" (the shipped model), a model file, an EmrecModel, or None (untrained).
         A model file that does not exist yet starts the service untrained; training writes it.
+    model_file : the file an EmrecModel `model` was loaded from (Recognizer.model_path), where
+        known: the served model's file, as if `model` had been that file (the model is shared,
+        not loaded again; the ROS node's GUI serves the node's own model so).
     data_roots : folders that server-side paths (images, datasets) must lie in.
     model_out : file training writes; default `model` if that is a file, else ./emrec_model.json.
     detector : the face detection of every recognizer the service makes (the smallest face).
@@ -242,6 +250,7 @@ class Service:
         max_upload_bytes: int = DEFAULT_MAX_BYTES,
         max_pixels: int = DEFAULT_MAX_PIXELS,
         detector: DetectorOptions = DetectorOptions(),
+        model_file: str | os.PathLike | None = None,
     ):
         self.roots = DataRoots(list(data_roots))
         self.detector = detector
@@ -252,6 +261,7 @@ class Service:
         self.model_path: Path | None = None
         if isinstance(model, EmrecModel) or model is None:
             loaded = model
+            self.model_path = Path(model_file).resolve() if model_file is not None and model is not None else None
         elif isinstance(model, str) and model == "default":
             self.model_path = default_model_path()
             loaded = EmrecModel.load(self.model_path)
@@ -265,7 +275,7 @@ class Service:
                 loaded = None
         if model_out is not None:
             self.model_out = Path(model_out).resolve()
-        elif self.model_path is not None and self.model_path != default_model_path():
+        elif self.model_path is not None and not _is_shipped(self.model_path):
             self.model_out = self.model_path
         else:
             self.model_out = Path("emrec_model.json").resolve()
