@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -25,6 +25,10 @@ benchmark-accuracy: setup
 # Glasses, sunglasses and a mask drawn on the faces, 3 person-independent splits, frl_london (about 12 minutes).
 benchmark-occlusion: setup
 	.venv/bin/python benchmarks/bench_occlusion.py --seeds 3 --figure docs/occlusions.jpg
+
+# Three frl_london faces an image, the middle one masked: which detector finds which (about 2 minutes).
+benchmark-groups: setup
+	.venv/bin/python benchmarks/bench_groups.py
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

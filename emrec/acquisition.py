@@ -56,6 +56,13 @@ class DetectorOptions:
         search) finds nothing, take the faces of BlazeFace, a neural detector, as the boxes the
         cascade would give (emrec.blazeface): masked faces, which the cascade hardly ever finds,
         and 2 of the 1,232 taiwanese images. Off in thesis().
+    both_detectors : run the fallback on every image, not only where the cascade finds none, and
+        add the faces it finds that no face of the cascade overlaps: in a group, a masked or
+        turned person beside people the cascade finds (bench_groups.py: a masked face beside two
+        others found 8.8% -> 100% of the time). ~6.5 ms more on a 1024x681 photo at the default
+        smallest face, three runs of BlazeFace (more for smaller faces: emrec.blazeface.windows);
+        off by default, as the thesis's one face per image needs no second detector. Needs
+        fallback.
     """
 
     scale_factor: float = 1.2
@@ -64,9 +71,12 @@ class DetectorOptions:
     detection_min_px: int | None = 24
     retry: bool = True
     fallback: bool = True
+    both_detectors: bool = False
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
+        if self.both_detectors and not self.fallback:
+            raise ValueError("both_detectors runs the fallback detector on every image: it can't be on without the fallback")
 
     @classmethod
     def thesis(cls) -> "DetectorOptions":
@@ -139,8 +149,9 @@ class Face:
     rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     detected : every face the detector found, as input-pixel boxes, largest first.
-    found_by : the detector that found the faces: "haar" (the thesis's cascade), "blazeface" (the
+    found_by : the detector that found the face: "haar" (the thesis's cascade), "blazeface" (the
         fallback, DetectorOptions.fallback) or "given" (a box passed to acquire_face).
+    detectors : the detector of each of faces (both appear with DetectorOptions.both_detectors).
     input_greys : the input's grey and equalised grey images (for a second, aligned pass).
     grey and frame may be given as zero-argument functions: they are made on first use
     (_Deferred). dataclasses.replace reads every field, and so makes them.
@@ -155,12 +166,19 @@ class Face:
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
     found_by: str = "haar"
+    detectors: tuple[str, ...] = ()
     input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
         # Deferred fields are made before pickling or copying (a function may not pickle).
         self.grey, self.frame  # noqa: B018
         return dict(self.__dict__)
+
+    def detector_of(self, box: Box) -> str:
+        """Which detector found `box`, one of faces (found_by for the face's own box)."""
+        if box == self.box or box not in self.faces or len(self.detectors) != len(self.faces):
+            return self.found_by
+        return self.detectors[self.faces.index(box)]
 
     def input_box(self, box: Box | None = None) -> Box:
         """A box of the frame (default: the face's box) as an axis-aligned box of input pixels."""
@@ -287,7 +305,7 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
     from . import blazeface  # imported here: LiteRT is loaded only where the cascade failed
 
     min_side = max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
-    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey))]
+    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey, min_side))]
     return sorted((b for b in boxes if b.w >= min_side), key=lambda b: b.area, reverse=True)
 
 
@@ -295,18 +313,35 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
 SEARCHES = ("both", "cascade", "fallback")
 
 
-def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), search: str = "both") -> tuple[list[Box], str]:
-    """The faces of an equalised grey image, largest first, and who found them ("haar" or
-    "blazeface", Face.found_by). search "both": the cascade, then where it finds none and
-    options.fallback is on, the fallback; "cascade" or "fallback": that one alone (the
-    Recognizer's rotated search tries the cascade at every tilt before the fallback)."""
+def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
+               search: str = "both") -> tuple[list[Box], tuple[str, ...]]:
+    """The faces of an equalised grey image, largest first, and the detector of each ("haar" or
+    "blazeface", Face.detectors). search "both": the cascade, then where it finds none and
+    options.fallback is on, the fallback; "cascade": no fallback where the cascade finds none
+    (the Recognizer's rotated search tries the cascade at every tilt before the fallback);
+    "fallback": the fallback alone. With options.both_detectors, where the cascade finds faces
+    the fallback's others are added (the faces whose boxes overlap none of the cascade's)."""
     if search not in SEARCHES:
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, not {search!r}")
     if search != "fallback":
         faces = detect_faces(grey, options)
+        if faces and options.both_detectors:
+            others = [b for b in fallback_faces(grey, options) if not any(_overlap(b, f) for f in faces)]
+            found = sorted([(f, "haar") for f in faces] + [(b, "blazeface") for b in others],
+                           key=lambda fd: fd[0].area, reverse=True)
+            return [f for f, _ in found], tuple(d for _, d in found)
         if faces or search == "cascade" or not options.fallback:
-            return faces, "haar"
-    return fallback_faces(grey, options), "blazeface"
+            return faces, ("haar",) * len(faces)
+    faces = fallback_faces(grey, options)
+    return faces, ("blazeface",) * len(faces)
+
+
+def _overlap(a: Box, b: Box) -> bool:
+    """The two boxes are one face: either's centre lies inside the other."""
+    def inside(p: Box, q: Box) -> bool:
+        cx, cy = p.x + p.w / 2, p.y + p.h / 2
+        return q.x <= cx <= q.x + q.w and q.y <= cy <= q.y + q.h
+    return inside(a, b) or inside(b, a)
 
 
 def closest_face(faces: list[Box]) -> Box:
@@ -419,10 +454,11 @@ def acquire_face(
             grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
     if box is None:
-        faces, found_by = find_faces(grey, options, search)
+        faces, detectors = find_faces(grey, options, search)
         box = closest_face(faces)
+        found_by = detectors[faces.index(box)]
     else:
-        faces = [box]
+        faces, detectors = [box], (found_by,)
     extended = extend_to_chin(box)
     check_normalisable(extended)
     if face_grey is None:
@@ -432,7 +468,7 @@ def acquire_face(
         detected = tuple(_input_box(frame_to_input, f) for f in faces)
     return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
                 rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
-                found_by=found_by, input_greys=greys)
+                found_by=found_by, detectors=tuple(detectors), input_greys=greys)
 
 
 def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:

@@ -2,7 +2,8 @@
 
 Not in the thesis; used only where the cascade (section 5.2.1, its retry, and with the rotation
 alignment its rotated search) has found nothing, so every face the cascade finds is acquired as
-before. The cascade misses faces it was never
+before (or, with DetectorOptions.both_detectors, beside the cascade, for the faces it missed in
+a group: docs/occlusion.md). The cascade misses faces it was never
 trained on: a surgical mask hides most faces from it (docs/occlusion.md: 1-7% of the masked
 faces found), and 2 of the 1,232 taiwanese images. BlazeFace (Bazarevsky et al. 2019, "BlazeFace:
 Sub-millisecond Neural Face Detection on Mobile GPUs"), MediaPipe's short-range model (Apache-2.0,
@@ -41,6 +42,11 @@ MERGE_IOU = 0.3
 #: CENTRE_TOWARDS_MOUTH of the way from the eyes' midpoint to the mouth. The remaining
 #: difference, 1.5-2.6% of the side in the centre and 6% in the side, is mostly the cascade's
 #: own: its scale steps of 1.2 quantise the side.
+#: The smallest face BlazeFace finds, as a share of its input square's side: 59 of 60 London faces
+#: placed at 0.15, 9 at 0.12, none at 0.10 (the Haar box's side; exploration, seventeenth session).
+#: A whole 1024x681 photo letterboxed into the square holds the default smallest face (0.2 of its
+#: shorter side) at 0.13, so detect searches squares of the image where smaller faces are asked for.
+SMALLEST_SHARE = 0.16
 SIDE_PER_EYES = 1.597
 SIDE_PER_MOUTH = 0.906
 CENTRE_TOWARDS_MOUTH = 0.240
@@ -150,8 +156,33 @@ def decode(raw_boxes: np.ndarray, raw_scores: np.ndarray) -> list[tuple[np.ndarr
     return merged
 
 
-def detect(grey: np.ndarray) -> list[Detection]:
-    """Every face BlazeFace finds in a grey image, input pixels, most confident first."""
+def windows(height: int, width: int, min_side: float | None = None) -> list[tuple[int, int, int]]:
+    """The squares (x, y, side) of the image that detect searches: the whole image letterboxed,
+    and, where a face of min_side pixels would be under SMALLEST_SHARE of it, squares inside the
+    image small enough to hold that face at SMALLEST_SHARE, each size twice the one before up to
+    the shorter side. The squares of a size overlap so that every face too small for the next
+    size (under SMALLEST_SHARE of it) lies wholly in one of them."""
+    found = [(0, 0, max(height, width))]
+    if min_side is None or min_side >= SMALLEST_SHARE * max(height, width):
+        return found
+    short = min(height, width)
+    sides = [min(short, int(np.ceil(min_side / SMALLEST_SHARE)))]
+    while sides[-1] < short:
+        sides.append(min(short, 2 * sides[-1]))
+    for side, larger in zip(sides, [*sides[1:], max(height, width)]):
+        # Faces up to `reach` must fit whole in a square; larger ones the next size finds. (A
+        # panorama's shorter-side squares would need to overlap wholly: a quarter step at least.)
+        step = side - min(0.75 * side, SMALLEST_SHARE * larger)
+
+        def starts(length: int) -> list[int]:  # evenly spaced, at most `step` apart, the last at the end
+            n = int(np.ceil((length - side) / step)) + 1
+            return sorted({int(round(v)) for v in np.linspace(0, length - side, n)})
+
+        found += [(x, y, side) for y in starts(height) for x in starts(width)]
+    return found
+
+
+def _detect_square(grey: np.ndarray) -> list[Detection]:
     x, side, (left, top) = network_input(grey)
     interpreter, x_index, boxes_index, scores_index = _interpreter()
     interpreter.set_tensor(x_index, x)
@@ -160,3 +191,33 @@ def detect(grey: np.ndarray) -> list[Detection]:
     offset = np.array([left, top])
     return [Detection(corners=c.reshape(2, 2) * side - offset, keypoints=k * side - offset, score=s)
             for c, k, s in found]
+
+
+def detect(grey: np.ndarray, min_side: float | None = None) -> list[Detection]:
+    """Every face BlazeFace finds in a grey image, input pixels, most confident first.
+
+    min_side : the smallest face searched, pixels (the Haar box's side): the image's windows
+        (one network run each); None or a face large enough for the whole image: one run.
+        Where the windows overlap, a face found twice keeps its most confident detection.
+    """
+    h, w = grey.shape[:2]
+    found: list[Detection] = []
+    for x, y, side in windows(h, w, min_side):
+        if side >= max(h, w):
+            found += _detect_square(grey)
+            continue
+        # A face cut by a window's edge inside the image is whole in an overlapping window: only
+        # detections wholly inside are kept (a half face would be a second, wrong box).
+        low = np.array([0.0 if x == 0 else x, 0.0 if y == 0 else y])
+        high = np.array([np.inf if x + side == w else x + side, np.inf if y + side == h else y + side])
+        offset = np.array([x, y], float)
+        for d in _detect_square(grey[y:y + side, x:x + side]):
+            corners = d.corners + offset
+            if (corners[0] >= low).all() and (corners[1] <= high).all():
+                found.append(Detection(corners, d.keypoints + offset, d.score))
+    found.sort(key=lambda d: -d.score)
+    kept: list[Detection] = []
+    for d in found:
+        if not kept or (_iou(d.corners.ravel(), np.array([k.corners.ravel() for k in kept])) <= MERGE_IOU).all():
+            kept.append(d)
+    return kept

@@ -35,7 +35,10 @@ def _recognizer(args) -> Recognizer:
 
 
 def _detector(args) -> DetectorOptions:
-    return DetectorOptions(min_face_fraction=args.min_face, fallback=not args.no_fallback)
+    both = getattr(args, "both_detectors", False)
+    if both and args.no_fallback:
+        raise EmrecError("--both-detectors runs the fallback detector on every image; drop --no-fallback")
+    return DetectorOptions(min_face_fraction=args.min_face, fallback=not args.no_fallback, both_detectors=both)
 
 
 def min_face_argument(text: str) -> float:
@@ -289,6 +292,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     add_min_face(r)
     add_no_fallback(r)
+    r.add_argument("--both-detectors", action="store_true",
+                   help="run the fallback detector (BlazeFace) on every image too and add the faces the cascade "
+                        "missed, e.g. a masked or turned person in a group (~6.5 ms more a 1024x681 photo)")
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")

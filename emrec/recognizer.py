@@ -246,7 +246,7 @@ def _face_dict(face: Face, box: Box | None = None) -> dict:
     extended = face.extended_box if box is None else extend_to_chin(box)
     box = box or face.box
     return {"box": face.input_box(box).to_list(), "extended_box": face.input_box(extended).to_list(),
-            "rotation": round(face.rotation, 2), "detector": face.found_by,
+            "rotation": round(face.rotation, 2), "detector": face.detector_of(box),
             "corners": [[round(float(x), 1), round(float(y), 1)] for x, y in face.box_corners(extended)]}
 
 
@@ -503,11 +503,12 @@ class Recognizer:
         detected : the Face's detected (default: the box alone)."""
         if not rotation:
             return acquire_face(img, self.detector, box=box, greys=frame_face.input_greys, detected=detected,
-                                found_by=frame_face.found_by)
+                                found_by=frame_face.detector_of(box))
         centre = frame_face.box_corners(box).mean(axis=0)
         turned = Box(int(round(centre[0] - box.w / 2)), int(round(centre[1] - box.h / 2)), box.w, box.h)
         return acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
-                            box=turned, greys=frame_face.input_greys, detected=detected, found_by=frame_face.found_by)
+                            box=turned, greys=frame_face.input_greys, detected=detected,
+                            found_by=frame_face.detector_of(box))
 
     def step_images(self, image: ImageInput) -> tuple[dict[str, np.ndarray], StepError | None]:
         """The detailed view: the image of every step reached, and the error that stopped the rest.

@@ -114,3 +114,20 @@ def test_bench_occlusion_scores_the_first_london_faces(tmp_path):
         # The fallback detector finds masked faces the cascade alone misses, never fewer.
         assert per_kind["mask"]["measured"] >= per_kind["mask, cascade only"]["measured"]
         assert all(0.0 <= v <= m["measured"] <= 1.0 for m in per_kind.values() for k, v in m.items() if k != "measured")
+
+
+@needs_london
+def test_bench_groups_finds_the_masked_face_with_both_detectors(tmp_path):
+    res = _run_json(tmp_path, "bench_groups", "--limit", "6", "--repeats", "2")
+    assert res["groups"] == 2 and res["size"] == 3
+    s = res["settings"]
+    # The cascade finds some face in each group, so the default's fallback never looks: the same
+    # faces as the cascade alone. Both detectors find every face, masked or not, and no face twice.
+    for groups in ("masked_groups", "unmasked_groups"):
+        found = {name: v[groups]["found_per_position"] for name, v in s.items()}
+        assert found["cascade alone"] == found["default (fallback where none)"]
+        assert found["both detectors"] == [1.0, 1.0, 1.0]
+        assert all(v[groups]["extra_boxes"] == 0 for v in s.values())
+    assert s["cascade alone"]["masked_groups"]["found_per_position"][1] < 1.0  # a masked face it missed
+    assert s["both detectors"]["masked_groups"]["detectors"]["blazeface"] >= 1
+    assert res["one_face_ms"]["both detectors"]["total"] > 0

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from emrec import EMOTIONS, Recognizer, blazeface
-from emrec.acquisition import DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
+from emrec.acquisition import Box, DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
 from emrec.errors import STEP_FACE_DETECTION, StepError
 from emrec.imageio import read_image
 from emrec.landmarks import detect_landmarks
@@ -134,3 +134,63 @@ def test_the_fallback_keeps_the_smallest_face_searched(masked_face):
     grey = equalised_grey(masked_face)
     side = fallback_faces(grey)[0].w
     assert fallback_faces(grey, DetectorOptions(min_face_fraction=min(1.0, 1.05 * side / min(grey.shape)))) == []
+
+
+def test_its_windows_hold_the_smallest_face_searched():
+    # A face as large as the whole image's square needs: one run, the whole image letterboxed.
+    assert blazeface.windows(256, 256, 51) == [(0, 0, 256)]
+    assert blazeface.windows(681, 1024) == [(0, 0, 1024)]
+    # The default smallest face of a 1024x681 photo is 136 px, 0.13 of the 1024 px square:
+    # squares of the shorter side are searched too, overlapping by more than the 164 px (0.16 of
+    # the 1024 px square) from which the whole image's run finds a face.
+    assert blazeface.windows(681, 1024, 136) == [(0, 0, 1024), (0, 0, 681), (343, 0, 681)]
+    for x, y, side in blazeface.windows(400, 1600, 40):
+        assert 0 <= x <= 1600 - side and 0 <= y <= 400 - side or side == 1600
+    sides = sorted({side for _, _, side in blazeface.windows(400, 1600, 40)})
+    assert sides[0] >= 40 / blazeface.SMALLEST_SHARE - 1 and sides[:-1] == [250, 400]
+
+
+@pytest.fixture(scope="module")
+def group(masked_face) -> np.ndarray:
+    """Three London faces in a row, 400 px each (1200x400): the middle one masked."""
+    faces = (read_image(FACES[0]), masked_face, read_image(FIXTURES / "london_002_happy.jpg"))
+    return np.hstack([cv2.resize(f, (400, 400), interpolation=cv2.INTER_AREA) for f in faces])
+
+
+def tile_of(box) -> int:
+    return int((box.x + box.w / 2) // 400)
+
+
+def test_in_a_wide_group_photo_the_fallback_finds_the_faces_its_whole_image_run_misses(group):
+    grey = equalised_grey(group)
+    assert {tile_of(b) for b in detect_faces(grey)} == {0, 2}  # the cascade misses the masked face
+    # Letterboxed into one 128 px square the faces are a seventh of its side: BlazeFace misses some.
+    whole = [d for d in blazeface.detect(grey)]
+    assert len(whole) < 3
+    found = fallback_faces(grey)  # the default smallest face, 80 px: squares of 400 px searched
+    assert sorted(tile_of(b) for b in found) == [0, 1, 2]
+
+
+def test_both_detectors_add_the_faces_the_cascade_missed_beside_the_ones_it_found(group, tmp_path):
+    default = Recognizer().recognize(group)
+    assert [f.face["detector"] for f in default.faces] == ["haar", "haar"]
+    both = Recognizer(detector=DetectorOptions(both_detectors=True)).recognize(group)
+    assert len(both.faces) == both.faces_found == 3 and all(f.error is None for f in both.faces)
+    by_tile = {tile_of(Box(*f.face["box"])): f for f in both.faces}
+    assert {t: f.face["detector"] for t, f in by_tile.items()} == {0: "haar", 1: "blazeface", 2: "haar"}
+    # The cascade's faces are recognised as without the second detector.
+    for f in default.faces:
+        same = by_tile[tile_of(Box(*f.face["box"]))]
+        assert same.face == f.face and same.emotion == f.emotion
+    with pytest.raises(ValueError, match="without the fallback"):
+        DetectorOptions(both_detectors=True, fallback=False)
+    path = tmp_path / "group.png"
+    cv2.imwrite(str(path), group)
+    proc = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", "--both-detectors", "--all-faces", str(path)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.startswith(f"{path} face ")]
+    assert len(lines) == 3 and sum("face found by the fallback detector" in line for line in lines) == 1
+    clash = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", "--both-detectors", "--no-fallback", str(path)],
+                           capture_output=True, text=True, timeout=300)
+    assert clash.returncode == 2 and "drop --no-fallback" in clash.stderr

@@ -103,6 +103,12 @@ def test_min_face_sets_the_detectors_smallest_face():
     assert common.make_recognizer(NodeConfig.from_values({})).detector.min_face_fraction == 0.2
 
 
+def test_both_detectors_runs_the_fallback_beside_the_cascade():
+    assert not common.make_recognizer(NodeConfig.from_values({})).detector.both_detectors
+    for value in (True, "true"):  # ROS 1 may give a launch argument as text
+        assert common.make_recognizer(NodeConfig.from_values({"both_detectors": value})).detector.both_detectors
+
+
 def test_params_yaml_sets_the_parameters_of_the_table():
     doc = yaml.safe_load((ROS_FILES / "params.yaml").read_text())
     params = doc["emrec"]["ros__parameters"]
@@ -878,18 +884,19 @@ def check_gui_shows(port: int, path, reply: dict, timeout: float = 30.0) -> None
 
 
 def test_the_gui_serves_the_nodes_model_and_trains_beside_a_shipped_one(tmp_path, monkeypatch):
-    """The GUI beside the node answers with the model the node uses (points contour: the shipped
-    contour model), and training in it never writes over a shipped model file."""
+    """The GUI beside the node answers with the model and the face detection the node uses (points
+    contour: the shipped contour model), and training in it never writes over a shipped model file."""
     pytest.importorskip("uvicorn", reason="the web extra is not installed")
     from emrec.recognizer import default_model_path
     from emrec.ros.gui import NodeGui
 
     monkeypatch.chdir(tmp_path)
-    config = NodeConfig.from_values({"gui": "8123", "points": "contour"})
+    config = NodeConfig.from_values({"gui": "8123", "points": "contour", "min_face": 0.1, "both_detectors": True})
     node = common.make_recognizer(config)
     service = NodeGui(config, node)._server.config.app.state.service
     assert service.model_path == default_model_path("contour")
     assert service.recognizer.model is node.model  # the node's model, not a second copy
+    assert service.recognizer.detector == node.detector  # and its face detection
     assert service.model_out == tmp_path / "emrec_model.json"
     own = tmp_path / "mine.json"
     node.model.save(own)

@@ -90,6 +90,10 @@ PARAMETERS: tuple[Param, ...] = (
     Param("min_face", DetectorOptions.min_face_fraction, "double",
           "smallest face searched, as a share of the image's shorter side, in (0, 1]; 0.1 finds faces "
           "half as large (further from the camera) at ~1.8 times the time per image"),
+    Param("both_detectors", False, "bool",
+          "run the fallback face detector (BlazeFace) on every image too and add the faces the Haar "
+          "cascade missed (a masked or turned person beside others; the result's faces); ~6.5 ms more a "
+          "1024x681 image"),
     Param("gui", "", "string",
           'serve the web GUI (the thesis\'s four views, appendix E.2) beside the node at PORT or HOST:PORT '
           '(host 127.0.0.1 unless given), showing each input as it arrives; needs emrec[web]; "": off'),
@@ -144,6 +148,7 @@ class NodeConfig:
     publish_image: bool = False
     rate_log_interval: float = 10.0
     min_face: float = DetectorOptions.min_face_fraction
+    both_detectors: bool = False
     gui: tuple[str, int] | None = None  # (host, port) of the web GUI served beside the node
     roots: DataRoots = field(default_factory=DataRoots, compare=False, repr=False)
 
@@ -164,6 +169,7 @@ class NodeConfig:
             publish_image=_bool("publish_image", v["publish_image"]),
             rate_log_interval=_seconds("rate_log_interval", v["rate_log_interval"]),
             min_face=_share("min_face", v["min_face"]),
+            both_detectors=_bool("both_detectors", v["both_detectors"]),
             gui=_address("gui", v["gui"]),
             roots=DataRoots(roots),
         )
@@ -229,12 +235,13 @@ def _address(name: str, value: object) -> tuple[str, int] | None:
 
 
 def make_recognizer(config: NodeConfig):
-    """The Recognizer of the node's `model`, `points` and `min_face` parameters."""
+    """The Recognizer of the node's `model`, `points`, `min_face` and `both_detectors` parameters."""
     from ..recognizer import Recognizer
 
     try:
         return Recognizer(config.model, points=config.points or None,
-                          detector=DetectorOptions(min_face_fraction=config.min_face))
+                          detector=DetectorOptions(min_face_fraction=config.min_face,
+                                                   both_detectors=config.both_detectors))
     except ValueError as exc:
         raise ParameterError(f"points: {exc}") from None
 

@@ -4,7 +4,7 @@ which "the GUI opens", and its "Image path received via ROS message".
 The thesis's GUI was the node. emrec's node and its web GUI (`emrec serve`) are separate, so that a
 robot's node needs no web server; the node's `gui` parameter serves the GUI from the node's own
 process, on the node's model (the node's recognizer's, shared, not loaded a second time), data
-roots and smallest face, and posts every input and the result it published to the GUI's feed
+roots and face detection, and posts every input and the result it published to the GUI's feed
 (emrec.web.rosfeed), which the Overview shows as it arrives. No ROS import: both nodes use it.
 """
 
@@ -41,7 +41,7 @@ class NodeGui:
             # Training in the GUI writes the model file it serves, as `emrec serve` does, but never
             # a shipped one: that goes to ./emrec_model.json, as `emrec serve` without --model.
             app = create_app(recognizer.model, model_file=recognizer.model_path, data_roots=config.data_roots,
-                             min_face=config.min_face, ros_feed=self.feed, allowed_hosts=allowed_hosts(self.host))
+                             detector=recognizer.detector, ros_feed=self.feed, allowed_hosts=allowed_hosts(self.host))
         except ValueError as exc:  # a data root that is not a folder (the node checked it already)
             raise ParameterError(f"gui: {exc}") from None
         self._server = uvicorn.Server(uvicorn.Config(app, host=self.host, port=self.port, log_level="warning",

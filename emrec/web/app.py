@@ -143,6 +143,7 @@ def create_app(
     min_face: float | None = None,
     ros_feed: RosFeed | None = None,
     model_file: str | os.PathLike | None = None,
+    detector: DetectorOptions | None = None,
 ) -> FastAPI:
     """The web GUI and REST API on a new `Service` (see its parameters).
 
@@ -152,8 +153,12 @@ def create_app(
     ros_feed: what the emrec ROS node received, where the node serves this GUI beside it
         (emrec.web.rosfeed; GET /api/ros): the Overview shows each input as it arrives.
     model_file: the file an EmrecModel `model` was loaded from (Service).
+    detector: the face detection, where more than min_face is set (the ROS node's, beside it).
     """
-    detector = DetectorOptions() if min_face is None else DetectorOptions(min_face_fraction=min_face)
+    if detector is None:
+        detector = DetectorOptions() if min_face is None else DetectorOptions(min_face_fraction=min_face)
+    elif min_face is not None:
+        raise ValueError("give min_face or detector, not both")
     service = Service(model, data_roots=data_roots, model_out=model_out, model_file=model_file,
                       max_upload_bytes=max_upload_bytes, max_pixels=max_pixels, detector=detector)
     app = FastAPI(
