@@ -322,6 +322,23 @@ def test_min_face_option_reaches_the_workers(client, tmp_path, group_image):
         recognize_many([group], client, min_face=0)
 
 
+def test_both_detectors_option_reaches_the_workers(client, tmp_path):
+    """A masked face between two others: found on the workers with both detectors as in one
+    process, its row's face_detector "blazeface"; a store made without them takes no such rows."""
+    from test_blazeface import masked_group  # noqa: E402  (the tests folder)
+
+    group = tmp_path / "group.png"
+    cv2.imwrite(str(group), masked_group())
+    both = Recognizer(detector=DetectorOptions(both_detectors=True))
+    df = recognize_many([str(group)], client, both_detectors=True)
+    assert len(df) == 3 and df["success"].all() and "blazeface" in set(df["face_detector"])
+    assert_equal_to_single_process(df, both, result_schema(both.model), [str(group)])
+    assert len(recognize_many([str(group)], client)) < 3  # the cascade alone misses the masked face
+    run_batch([str(group)], tmp_path / "res", client)
+    with pytest.raises(BatchError, match="holds results made with both_detectors off"):
+        run_batch([str(group)], tmp_path / "res", client, both_detectors=True)
+
+
 def test_run_batch_resumes_exports_and_retries(client, recognizer, schema, recognised, tmp_path, fixture_images,
                                                fixtures_dir):
     files, bad = mixed_folder(tmp_path, fixture_images, fixtures_dir)

@@ -150,11 +150,15 @@ def test_its_windows_hold_the_smallest_face_searched():
     assert sides[0] >= 40 / blazeface.SMALLEST_SHARE - 1 and sides[:-1] == [250, 400]
 
 
-@pytest.fixture(scope="module")
-def group(masked_face) -> np.ndarray:
+def masked_group() -> np.ndarray:
     """Three London faces in a row, 400 px each (1200x400): the middle one masked."""
-    faces = (read_image(FACES[0]), masked_face, read_image(FIXTURES / "london_002_happy.jpg"))
+    faces = (read_image(FACES[0]), masked(read_image(MASKED)), read_image(FIXTURES / "london_002_happy.jpg"))
     return np.hstack([cv2.resize(f, (400, 400), interpolation=cv2.INTER_AREA) for f in faces])
+
+
+@pytest.fixture(scope="module")
+def group(masked_face) -> np.ndarray:  # masked_face: the premise that the cascade misses it
+    return masked_group()
 
 
 def tile_of(box) -> int:

@@ -42,6 +42,9 @@ def register(subparsers) -> None:
                    help=f"feature-point backend: {' or '.join(POINT_BACKENDS)} (default: the model's)")
     b.add_argument("--model", help="model file (default: the model shipped with emrec)")
     add_min_face(b)
+    b.add_argument("--both-detectors", action="store_true",
+                   help="also run the fallback face detector on every image and add the faces the cascade missed "
+                        "(a masked or turned person in a group; ~6.5 ms more a 1024x681 photo)")
     b.add_argument("--chunk-size", type=int, default=None, metavar="K", help="images per task (default 32)")
     b.add_argument("--retry-errors", action="store_true", help="recognise again the images that have only error rows")
     b.add_argument("--dashboard", action="store_true", help="serve the local cluster's Dask dashboard on 127.0.0.1")
@@ -72,7 +75,7 @@ def cmd_batch(args) -> int:
     try:
         summary = runner.run_batch(
             runner.collect_inputs(args.inputs), args.out, args.scheduler, model=args.model or "default",
-            points=args.points, min_face=args.min_face, n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
+            points=args.points, min_face=args.min_face, both_detectors=args.both_detectors, n_workers=args.workers, chunk_size=args.chunk_size or runner.DEFAULT_CHUNK_SIZE,
             retry_errors=args.retry_errors, progress=not args.quiet, dashboard=args.dashboard)
     except KeyboardInterrupt:
         print("emrec batch: interrupted; the results so far are kept: run the same command again to resume",

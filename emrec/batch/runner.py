@@ -125,13 +125,17 @@ def _input_paths(item: str) -> list[str]:
 # --------------------------------------------------------------------------- the recognizer on workers
 
 
-def recognizer_options(points: str | None, min_face: float | None = None) -> dict[str, Any]:
-    """Recognizer keyword arguments for the feature-point backend `points` (None: the model's)
-    and the smallest face searched (DetectorOptions.min_face_fraction; None: the default)."""
+def recognizer_options(points: str | None, min_face: float | None = None,
+                       both_detectors: bool = False) -> dict[str, Any]:
+    """Recognizer keyword arguments for the feature-point backend `points` (None: the model's),
+    the smallest face searched (DetectorOptions.min_face_fraction; None: the default) and
+    DetectorOptions.both_detectors."""
     options: dict[str, Any] = {} if points is None else {"points": points}
-    if min_face is not None:
+    if min_face is not None or both_detectors:
         try:
-            options["detector"] = DetectorOptions(min_face_fraction=min_face)
+            options["detector"] = DetectorOptions(
+                min_face_fraction=DetectorOptions.min_face_fraction if min_face is None else min_face,
+                both_detectors=both_detectors)
         except ValueError as exc:
             raise BatchError(f"min_face: {exc}") from None
     return options
@@ -143,7 +147,7 @@ class RecognizerSpec:
 
     points is the backend in effect (the model's own where none was asked for), so that results
     made with and without an explicit --points of the same model count as the same. min_face:
-    the detector's smallest face, None for its default.
+    the detector's smallest face, None for its default; both_detectors: DetectorOptions'.
     """
 
     model_label: str
@@ -152,13 +156,14 @@ class RecognizerSpec:
     points: str | None
     emrec_version: str = __version__
     min_face: float | None = None
+    both_detectors: bool = False
 
     @classmethod
     def create(cls, model: str | os.PathLike | EmrecModel = "default", points: str | None = None,
-               min_face: float | None = None) -> "RecognizerSpec":
+               min_face: float | None = None, both_detectors: bool = False) -> "RecognizerSpec":
         if min_face == DetectorOptions.min_face_fraction:  # the default, however given: the same rows
             min_face = None
-        options = recognizer_options(points, min_face)
+        options = recognizer_options(points, min_face, both_detectors)
         if isinstance(model, EmrecModel):
             with tempfile.TemporaryDirectory() as tmp:
                 path = model.save(Path(tmp) / "model.json")
@@ -174,21 +179,22 @@ class RecognizerSpec:
         except ValueError as exc:
             raise BatchError(str(exc)) from None
         spec = cls(label, text, hashlib.sha256(text.encode("utf-8")).hexdigest(),
-                   recognizer.points, min_face=min_face)
+                   recognizer.points, min_face=min_face, both_detectors=bool(both_detectors))
         _SCHEMAS.setdefault((spec.model_sha256, spec.points), result_schema(recognizer.model))
         return spec
 
     @property
     def plugin_name(self) -> str:
         face = "" if self.min_face is None else f"-face{self.min_face:g}"
-        return f"{PLUGIN_PREFIX}-{self.model_sha256[:16]}-{self.points or 'default'}{face}"
+        both = "-both" if self.both_detectors else ""
+        return f"{PLUGIN_PREFIX}-{self.model_sha256[:16]}-{self.points or 'default'}{face}{both}"
 
     def build(self) -> Recognizer:
         with tempfile.TemporaryDirectory() as tmp:
             path = Path(tmp) / "model.json"
             path.write_text(self.model_text, encoding="utf-8")
             model = EmrecModel.load(path)
-        return Recognizer(model, **recognizer_options(self.points, self.min_face))
+        return Recognizer(model, **recognizer_options(self.points, self.min_face, self.both_detectors))
 
     def schema(self):
         """The Arrow schema of the rows (its score columns are the model's classes)."""
@@ -397,10 +403,10 @@ def iter_chunk_rows(
 # --------------------------------------------------------------------------- the Python API
 
 
-def _iter_tables(paths, client, model, points, min_face, n_workers, chunk_size, max_in_flight):
+def _iter_tables(paths, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight):
     """(schema, Arrow table per completed chunk) of the Python API's arguments."""
     files = image_paths(paths)
-    spec = RecognizerSpec.create(model, points, min_face)
+    spec = RecognizerSpec.create(model, points, min_face, both_detectors)
     schema = spec.schema()
     yield schema
     if not files:
@@ -418,6 +424,7 @@ def iter_recognize(
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
     min_face: float | None = None,
+    both_detectors: bool = False,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -427,7 +434,7 @@ def iter_recognize(
     For very large inputs: memory holds only the chunks in flight. Rows come in completion
     order; columns as in emrec.batch.rows. Arguments as in recognize_many.
     """
-    tables = _iter_tables(paths, client, model, points, min_face, n_workers, chunk_size, max_in_flight)
+    tables = _iter_tables(paths, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight)
     next(tables)
     for table in tables:
         yield to_pandas(table)
@@ -440,6 +447,7 @@ def recognize_many(
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
     min_face: float | None = None,
+    both_detectors: bool = False,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -456,6 +464,8 @@ def recognize_many(
     points : the feature-point backend (None: the Recognizer's default).
     min_face : the smallest face searched, a share of the shorter side (None: the default, 0.2;
         see DetectorOptions.min_face_fraction).
+    both_detectors : also run the fallback face detector on every image and add the faces the
+        cascade missed (DetectorOptions.both_detectors).
     chunk_size : images per task; max_in_flight : tasks submitted at once (default 2 per worker).
 
     Returns a DataFrame with the columns of emrec.batch.rows. Failed images are rows with
@@ -465,7 +475,7 @@ def recognize_many(
     import pyarrow as pa
 
     files = image_paths(paths)
-    tables = _iter_tables(files, client, model, points, min_face, n_workers, chunk_size, max_in_flight)
+    tables = _iter_tables(files, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight)
     schema = next(tables)
     table = pa.concat_tables([schema.empty_table(), *tables])
     order = {f: i for i, f in enumerate(files)}
@@ -543,6 +553,7 @@ def run_batch(
     model: str | os.PathLike | EmrecModel = "default",
     points: str | None = None,
     min_face: float | None = None,
+    both_detectors: bool = False,
     n_workers: int | None = None,
     chunk_size: int = DEFAULT_CHUNK_SIZE,
     max_in_flight: int | None = None,
@@ -567,12 +578,14 @@ def run_batch(
     store_path = Path(folders[0]) if folders else store_for(outs[0])
     exports = [Path(o) for o in outs if is_export(o)]
     files = image_paths(paths)
-    spec = RecognizerSpec.create(model, points, min_face)
+    spec = RecognizerSpec.create(model, points, min_face, both_detectors)
     schema = spec.schema()
     meta = {"model": spec.model_label, "model_sha256": spec.model_sha256, "points": spec.points,
             "emrec_version": __version__}
     if spec.min_face is not None:  # absent where the default: stores of earlier runs stay addable
         meta["min_face"] = spec.min_face
+    if spec.both_detectors:
+        meta["both_detectors"] = True
     n_new = n_errors = 0
     startup = seconds = 0.0
     with ResultStore(store_path, meta, schema) as store:

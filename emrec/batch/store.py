@@ -98,7 +98,7 @@ class ResultStore:
     """
 
     #: meta keys that must match for a run to add rows to an existing store.
-    IDENTITY_KEYS = ("model_sha256", "points", "min_face", "columns")
+    IDENTITY_KEYS = ("model_sha256", "points", "min_face", "both_detectors", "columns")
 
     def __init__(self, path: str | os.PathLike, meta: dict, schema: pa.Schema):
         self.path = Path(path)
@@ -168,6 +168,7 @@ class ResultStore:
                 what = {"model_sha256": f"another model ({old.get('model')})",
                         "points": f"points={old.get('points')!r}",
                         "min_face": f"min_face={old.get('min_face') or 'the default'}",
+                        "both_detectors": "both_detectors " + ("on" if old.get("both_detectors") else "off"),
                         "columns": "other columns (another emrec version or model classes)"}[key]
                 raise BatchError(
                     f"{self.path} holds results made with {what}; give another --out, "
