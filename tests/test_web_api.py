@@ -284,6 +284,23 @@ def test_min_face_of_one_recognition(group_image):
             assert upload_with(c, group, f"min_face={bad}").status_code == 422
 
 
+def test_both_detectors_of_one_recognition(client, tmp_path):
+    """?both_detectors=true adds the faces only the fallback detector finds (a masked face between
+    two others), for that recognition only; /api/config gives the server's own setting."""
+    import cv2
+
+    from test_blazeface import masked_group  # noqa: E402  (the tests folder)
+
+    ok, png = cv2.imencode(".png", masked_group())
+    assert client.get("/api/config").json()["both_detectors"] is False
+    plain = upload_with(client, png.tobytes(), "both_detectors=false").json()
+    both = upload_with(client, png.tobytes(), "both_detectors=true").json()
+    assert [f["face"]["detector"] for f in plain["faces"]] == ["haar", "haar"]
+    assert sorted(f["face"]["detector"] for f in both["faces"]) == ["blazeface", "haar", "haar"]
+    assert upload_with(client, png.tobytes(), "steps=false").json()["faces_found"] == 2  # the server's: off
+    assert upload_with(client, png.tobytes(), "both_detectors=maybe").status_code == 422
+
+
 def upload_with(client: TestClient, data: bytes, query: str):
     return client.post(f"/api/recognitions?{query}", files={"image": ("group.jpg", data, "image/jpeg")})
 

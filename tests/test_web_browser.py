@@ -219,6 +219,25 @@ def test_overview_says_a_face_was_found_by_the_fallback_detector(page, tmp_path)
     sync_api.expect(page.locator("#status")).to_contain_text("found by the fallback detector (BlazeFace)")
 
 
+def test_overview_both_detectors_adds_the_masked_face_the_cascade_missed(page, tmp_path):
+    import cv2
+
+    from test_blazeface import masked_group  # noqa: E402  (the tests folder)
+
+    path = tmp_path / "group.png"
+    cv2.imwrite(str(path), masked_group())
+    page.click("#tab-overview")
+    page.set_input_files("#file-input", str(path))
+    sync_api.expect(page.locator("#both-detectors")).not_to_be_checked()  # the server's: off
+    page.click("#start-afers")
+    sync_api.expect(page.locator("#status")).to_contain_text("1 more face outlined in blue.")
+    page.check("#both-detectors")
+    page.click("#start-afers")
+    sync_api.expect(page.locator("#status")).to_contain_text("2 more faces outlined in blue (1 found by the fallback detector).")
+    sync_api.expect(page.locator("#overlay rect.other-face")).to_have_count(2)
+    page.uncheck("#both-detectors")
+
+
 def test_overview_drag_and_drop(page, fixture_images):
     data = list(fixture_images[1].read_bytes())
     transfer = page.evaluate_handle(

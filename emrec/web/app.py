@@ -130,6 +130,10 @@ def _error(status: int, detail: str, **extra) -> JSONResponse:
 #: The recognitions' `min_face` query parameter: this request's smallest face.
 MIN_FACE_QUERY = Query(None, gt=0, le=1, description="smallest face searched, as a share of the image's shorter "
                                                     "side (default: the server's, /api/config min_face)")
+#: The recognitions' `both_detectors` query parameter (DetectorOptions.both_detectors).
+BOTH_DETECTORS_QUERY = Query(None, description="also run the fallback face detector (BlazeFace) and add the faces "
+                                               "the Haar cascade missed, e.g. a masked person in a group "
+                                               "(default: the server's, /api/config both_detectors)")
 
 
 def create_app(
@@ -248,6 +252,7 @@ def create_app(
             "max_upload_bytes": service.max_upload_bytes,
             "max_pixels": service.max_pixels,
             "min_face": service.detector.min_face_fraction,
+            "both_detectors": service.detector.both_detectors,
             "emotions": list(facs.EMOTIONS),
             "failed_label": FAILED,
             "au_names": {str(k): v for k, v in facs.AU_NAMES.items()},
@@ -270,7 +275,8 @@ def create_app(
                           "(URLs of the detailed view's images).")
     async def recognize_upload(image: UploadFile = File(..., description="the image file"),
                                steps: bool = Query(False, description="keep the step images"),
-                               min_face: float | None = MIN_FACE_QUERY):
+                               min_face: float | None = MIN_FACE_QUERY,
+                               both_detectors: bool | None = BOTH_DETECTORS_QUERY):
         t0 = time.perf_counter()
         data = await image.read(service.max_upload_bytes + 1)
         if len(data) > service.max_upload_bytes:
@@ -281,16 +287,17 @@ def create_app(
         array = await run_in_threadpool(service.decode_upload, data, name)
         read_ms = (time.perf_counter() - t0) * 1000.0
         return await run_in_threadpool(lambda: service.recognize(array, name, steps=steps, read_ms=read_ms,
-                                                                 min_face=min_face))
+                                                                 min_face=min_face, both_detectors=both_detectors))
 
     @app.post("/api/recognitions/by-path", tags=["recognition"],
               summary="Recognise an image on the server, by a path inside the data roots")
     def recognize_path(body: PathRequest, steps: bool = Query(False, description="keep the step images"),
-                       min_face: float | None = MIN_FACE_QUERY):
+                       min_face: float | None = MIN_FACE_QUERY,
+                       both_detectors: bool | None = BOTH_DETECTORS_QUERY):
         t0 = time.perf_counter()
         array, source = service.read_path(body.path)
         return service.recognize(array, source, steps=steps, read_ms=(time.perf_counter() - t0) * 1000.0,
-                                 min_face=min_face)
+                                 min_face=min_face, both_detectors=both_detectors)
 
     @app.get("/api/recognitions/{recognition_id}/steps/{name}.png", tags=["recognition"],
              summary="A step image of a recent recognition (PNG)",

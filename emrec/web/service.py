@@ -314,16 +314,19 @@ class Service:
         return read_image(path), str(path)
 
     def recognize(self, image: np.ndarray, source: str | None, *, steps: bool = False,
-                  read_ms: float = 0.0, min_face: float | None = None) -> dict:
+                  read_ms: float = 0.0, min_face: float | None = None, both_detectors: bool | None = None) -> dict:
         """The Result of the core as a dict, plus recognition_id, image_size, au_descriptions and,
         with `steps`, step_images (names, captions, URLs relative to the API). min_face: this
-        request's smallest face (None: the service's detector)."""
+        request's smallest face, both_detectors its DetectorOptions.both_detectors (None: the
+        service's detector's)."""
         rec = self.recognizer  # this request's model, even if a training swaps it meanwhile
-        if min_face is not None and min_face != rec.detector.min_face_fraction:
+        asked = {k: v for k, v in (("min_face_fraction", min_face), ("both_detectors", both_detectors))
+                 if v is not None and v != getattr(rec.detector, k)}
+        if asked:
             # The same model and backend, another detector: a recognizer of its own, cheap to make
             # (the model is shared, not loaded; the cascade and dlib's model are per thread / process).
             rec = SerialRecognizer(rec.model, self.pipeline_lock, points=rec.points, align=rec.align,
-                                   detector=replace(rec.detector, min_face_fraction=min_face))
+                                   detector=replace(rec.detector, **asked))
         rid = uuid.uuid4().hex[:16]
         h, w = image.shape[:2]
         try:

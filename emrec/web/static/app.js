@@ -221,7 +221,8 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       let result;
       // The smallest face searched: this request's, where one is chosen, else the server's.
       const minFace = $("min-face").value;
-      const query = "?steps=true" + (minFace ? `&min_face=${encodeURIComponent(minFace)}` : "");
+      const query = "?steps=true" + (minFace ? `&min_face=${encodeURIComponent(minFace)}` : "") +
+                    `&both_detectors=${$("both-detectors").checked}`;
       if (state.file) {
         const form = new FormData();
         form.append("image", state.file, state.file.name);
@@ -253,10 +254,12 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       drawOverlay(result);
       renderDetailed(result, null);
       const others = result.faces ? result.faces.length - 1 : 0;
+      const byFallback = others ? result.faces.slice(1).filter((f) => f.face.detector === "blazeface").length : 0;
       setStatus(`Recognised ${result.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage}); ` +
                 `the thesis's SVMs: ${$("emotion-distances").textContent} (distance parameters), ` +
                 `${result.emotion_by_angles} (angle parameters)` +
-                (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue.` : ".") +
+                (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue` +
+                          (byFallback ? ` (${byFallback} found by the fallback detector).` : ".") : ".") +
                 // A face only the fallback detector found may be occluded (docs/occlusion.md).
                 (result.face.detector === "blazeface"
                   ? " The face was found by the fallback detector (BlazeFace): the Haar cascade saw no whole face." : ""));
@@ -633,6 +636,7 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
     $("training-align").checked = made.align;
     $("training-stage").value = made.emotion_stage;
     views.evaluation.setDefault(config.defaults.evaluation);
+    $("both-detectors").checked = Boolean(config.both_detectors);  // the server's (the ROS node's) until changed
     refreshModel();
     setStatus("Ready. Load an image and click \"Start AFERS\".");
     if (config.ros) {
