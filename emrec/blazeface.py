@@ -20,13 +20,13 @@ single stage 0.8 points on taiwanese and frl_london's neutral vs happy 89.2% -> 
 
 from __future__ import annotations
 
-import threading
 from dataclasses import dataclass
 from functools import lru_cache
-from importlib import resources
 
 import cv2
 import numpy as np
+
+from . import litert
 
 MODEL_FILE = "face_detection_short_range.tflite"
 #: Side of the network's square input, pixels.
@@ -50,9 +50,6 @@ SMALLEST_SHARE = 0.16
 SIDE_PER_EYES = 1.597
 SIDE_PER_MOUTH = 0.906
 CENTRE_TOWARDS_MOUTH = 0.240
-
-_local = threading.local()
-
 
 @dataclass(frozen=True)
 class Detection:
@@ -95,17 +92,10 @@ def anchors() -> np.ndarray:
 
 
 def _interpreter():
-    """The network, its input's and its two outputs' indices (boxes, scores), one per thread."""
-    made = getattr(_local, "interpreter", None)
-    if made is None:
-        from ai_edge_litert.interpreter import Interpreter
-
-        interpreter = Interpreter(model_path=str(resources.files("emrec") / "data" / MODEL_FILE), num_threads=1)
-        interpreter.allocate_tensors()
-        outputs = sorted(interpreter.get_output_details(), key=lambda o: -o["shape"][-1])  # 16 values, then 1
-        made = (interpreter, interpreter.get_input_details()[0]["index"], outputs[0]["index"], outputs[1]["index"])
-        _local.interpreter = made
-    return made
+    """The network, its input's and its two outputs' indices (boxes, scores; emrec.litert)."""
+    net = litert.network(MODEL_FILE)
+    boxes, scores = sorted(net.outputs, key=lambda o: -o["shape"][-1])  # 16 values, then 1
+    return net.interpreter, net.input_index, boxes["index"], scores["index"]
 
 
 def network_input(grey: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]]:

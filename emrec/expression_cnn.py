@@ -24,12 +24,10 @@ taiwanese-trained stage knows the posed ones.
 
 from __future__ import annotations
 
-import threading
-from importlib import resources
-
 import cv2
 import numpy as np
 
+from . import litert
 from .acquisition import Box, crop_padded
 
 #: The network's classes, in its output order (fer's labels, in emrec's names).
@@ -41,23 +39,10 @@ MODEL_FILE = "fer_mini_xception_logits.tflite"
 #: log-probabilities the eleventh session's models were trained on.
 BLOCKS = ("expression_logits", "expression_cnn")
 
-_local = threading.local()
-
-
 def _interpreter():
-    """The network and its input and output tensors' indices, one interpreter per thread (a LiteRT
-    interpreter runs one input at a time)."""
-    made = getattr(_local, "interpreter", None)
-    if made is None:
-        # Imported here: only the single-phase stage needs the runtime.
-        from ai_edge_litert.interpreter import Interpreter
-
-        path = resources.files("emrec") / "data" / MODEL_FILE
-        interpreter = Interpreter(model_path=str(path), num_threads=1)
-        interpreter.allocate_tensors()
-        made = (interpreter, interpreter.get_input_details()[0]["index"], interpreter.get_output_details()[0]["index"])
-        _local.interpreter = made
-    return made
+    """The network and its input and output tensors' indices (this thread's, emrec.litert)."""
+    net = litert.network(MODEL_FILE)
+    return net.interpreter, net.input_index, net.outputs[0]["index"]
 
 
 def face_crop(grey: np.ndarray, corners: np.ndarray) -> np.ndarray:
