@@ -131,7 +131,18 @@ def emotion_label(message: dict) -> str:
     that stage's name, so that the thesis's answer by angles is not read as that stage's."""
     stage = message.get("emotion_stage", "thesis")
     detail = f"angles: {message['emotion_by_angles']}" if stage == "thesis" else f"{stage} stage"
-    return f"{message['emotion']} ({detail})"
+    return f"{message['emotion']} ({detail}){_fallback_note(message)}"
+
+
+def other_face_label(face: dict) -> str:
+    """Another face's label on the annotated image: its emotion, or the step that failed."""
+    return (f"{face['error']['step']} failed" if face.get("error") else face["emotion"]) + _fallback_note(face)
+
+
+def _fallback_note(face: dict) -> str:
+    # A face only the fallback detector found may be occluded (a mask: docs/occlusion.md), as the
+    # CLI line and the GUI's status line say too.
+    return ", fallback detector" if (face.get("face") or {}).get("detector") == "blazeface" else ""
 
 
 def au_label(message: dict) -> str | None:
@@ -159,7 +170,7 @@ def annotate(image: np.ndarray, message: dict) -> np.ndarray:
     for face in (message.get("faces") or [])[1:]:  # faces[0] is the closest face, drawn below
         x, y, w, h = face["face"]["box"]
         cv2.rectangle(out, (x, y), (x + w, y + h), (255, 140, 60), t)
-        label = f"{face['error']['step']} failed" if face.get("error") else face["emotion"]
+        label = other_face_label(face)
         cv2.putText(out, label, _inside(out, label, scale * 0.7, t, (x, max(y - 6 * t, 14 * t))),
                     cv2.FONT_HERSHEY_SIMPLEX, scale * 0.7, (255, 140, 60), t, cv2.LINE_AA)
     if message.get("ok"):

@@ -32,6 +32,7 @@ import yaml
 
 import emrec
 from emrec import steps
+from emrec.acquisition import DetectorOptions
 from emrec.errors import STEP_FACE_DETECTION, STEP_READ, StepError
 from emrec.imageio import read_image
 from emrec.recognizer import Recognizer, sample_image_path
@@ -447,6 +448,23 @@ def test_the_annotated_image_outlines_the_other_faces(recognizer, paste_faces):
     both, one = steps.annotate(canvas, message), steps.annotate(canvas, closest_only)
     assert not np.array_equal(both[y - 20 : y + h + 1, x : x + w + 1], one[y - 20 : y + h + 1, x : x + w + 1])
     assert np.array_equal(both[:, :560], one[:, :560])  # the closest face's drawing is the same
+
+
+def test_the_annotated_image_says_which_faces_the_fallback_detector_found():
+    """A masked face between two others, found with both detectors: its label on the drawing says
+    the fallback found it (an occluded face's answer), the cascade's faces' don't."""
+    from test_blazeface import masked_group  # noqa: E402  (the tests folder)
+
+    group = masked_group()
+    rec = Recognizer(detector=DetectorOptions(both_detectors=True))
+    message = common.result_message(rec.recognize(group), kind="image", source="/cam")
+    labels = {f["face"]["detector"]: steps.other_face_label(f) for f in message["faces"][1:]}
+    assert labels["blazeface"].endswith(", fallback detector") and "fallback" not in labels["haar"]
+    assert "fallback" not in steps.emotion_label(message)  # the closest face: the cascade's
+    found = dict(message, face={**message["face"], "detector": "blazeface"})
+    assert steps.emotion_label(found).endswith("stage), fallback detector")
+    drawn = steps.annotate(group, message)
+    assert drawn.shape == group.shape and (drawn != group).any()
 
 
 def test_the_annotated_image_names_the_regional_aus_under_the_box(recognizer, sample_image):
