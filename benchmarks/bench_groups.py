@@ -2,7 +2,8 @@
 
     .venv/bin/python benchmarks/bench_groups.py [--size 3] [--limit N] [--repeats 30] [--json out.json]
 
-The thesis recognises the closest face of an image (Algorithm 2); emrec recognises every face
+First the size below which BlazeFace misses faces (blazeface.SMALLEST_SHARE, where its windows
+start). The thesis recognises the closest face of an image (Algorithm 2); emrec recognises every face
 the detector finds (Recognizer.recognize, `emrec recognize --all-faces`), and the Haar cascade
 misses a masked face (docs/occlusion.md). The fallback detector (emrec.blazeface) looks only
 where the cascade found no face, so a masked person beside others is missed unless both
@@ -35,8 +36,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from emrec import Recognizer
-from emrec.acquisition import DetectorOptions
+from emrec import Recognizer, blazeface
+from emrec.acquisition import DetectorOptions, detect_faces
 from emrec.atomic import write_text_atomically
 from emrec.errors import StepError
 from emrec.imageio import read_image
@@ -70,6 +71,31 @@ def groups(paths: list[Path], size: int) -> list[tuple[np.ndarray, np.ndarray]]:
     return out
 
 
+def smallest_face(paths: list[Path], shares=(0.3, 0.2, 0.16, 0.15, 0.12, 0.1)) -> dict[str, float]:
+    """The share of faces BlazeFace finds (emrec.blazeface, one run on the whole square) with the
+    face's Haar box at each share of a 1000 px grey square's side: the basis of SMALLEST_SHARE."""
+    faces = []
+    for p in paths:
+        grey = cv2.cvtColor(read_image(str(p)), cv2.COLOR_BGR2GRAY)
+        boxes = detect_faces(cv2.equalizeHist(grey))
+        if boxes:
+            faces.append((grey, boxes[0]))
+    out = {}
+    for share in shares:
+        found = 0
+        for grey, box in faces:
+            scale = share * 1000 / box.w
+            small = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+            square = np.full((1000, 1000), 110, np.uint8)  # the face's centre at the square's
+            ox, oy = int(500 - (box.x + box.w / 2) * scale), int(500 - (box.y + box.h / 2) * scale)
+            x0, y0 = max(0, ox), max(0, oy)
+            x1, y1 = min(1000, ox + small.shape[1]), min(1000, oy + small.shape[0])
+            square[y0:y1, x0:x1] = small[y0 - oy:y1 - oy, x0 - ox:x1 - ox]
+            found += any(abs(d.keypoints[:2].mean(axis=0)[0] - 500) < share * 500 for d in blazeface.detect(square))
+        out[f"{share:g}"] = found / len(faces)
+    return out
+
+
 def count(rec: Recognizer, images: list[np.ndarray], size: int) -> dict:
     """Faces found per tile position, boxes beyond one a tile, and ms per image."""
     found = np.zeros(size, int)
@@ -96,10 +122,11 @@ def main() -> int:
     ap.add_argument("--size", type=int, default=3, help="faces a group, side by side (odd: the middle one masked)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N frl_london images (0: all 204)")
     ap.add_argument("--repeats", type=int, default=30, help="runs of the one-face image's timing")
+    ap.add_argument("--sizes", type=int, default=60, help="faces placed at each size of the smallest-face check")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
-    if args.size < 2 or args.limit < 0 or args.repeats < 1:
-        ap.error("--size must be 2 or more, --limit 0 or more, --repeats 1 or more")
+    if args.size < 2 or args.limit < 0 or args.repeats < 1 or args.sizes < 1:
+        ap.error("--size must be 2 or more, --limit 0 or more, --repeats and --sizes 1 or more")
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     root = SHARED / "frl_london"
@@ -107,9 +134,13 @@ def main() -> int:
         print(f"skipped: {root} not found")
         return 0
     paths = sorted((root / "neutral").glob("*.jpg")) + sorted((root / "smiling").glob("*.jpg"))
+    print(f"\n== the smallest face BlazeFace finds: the first {args.sizes} London neutral faces placed in a "
+          f"1000 px square, their Haar box at a share of its side (blazeface.SMALLEST_SHARE {blazeface.SMALLEST_SHARE}) ==")
+    by_share = smallest_face(paths[: args.sizes])
+    print("  " + "  ".join(f"{share}: {found:.0%}" for share, found in by_share.items()), flush=True)
     made = groups(paths[: args.limit or None], args.size)
     middle = args.size // 2
-    out: dict = {"groups": len(made), "size": args.size, "settings": {}}
+    out: dict = {"smallest_face": by_share, "groups": len(made), "size": args.size, "settings": {}}
     print(f"\n== {len(made)} groups of {args.size} faces ({args.size * TILE}x{TILE}), the middle one masked, "
           f"and the same groups unmasked; landmark backend (the default model) ==")
     print(f"  {'detection':32s}{'masked: found':>15s}{'others found':>14s}{'extra':>7s}{'ms':>8s}"

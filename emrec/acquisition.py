@@ -302,7 +302,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions())
 def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
     """BlazeFace's faces as the Haar cascade's boxes (emrec.blazeface), input pixels, largest
     first; none smaller than the cascade would have searched (options.min_face_fraction)."""
-    from . import blazeface  # imported here: LiteRT is loaded only where the cascade failed
+    from . import blazeface  # imported here: LiteRT is loaded only where the fallback runs
 
     min_side = max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
     boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey, min_side))]

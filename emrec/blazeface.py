@@ -36,20 +36,21 @@ INPUT_SIZE = 128
 STRIDES = (8, 16, 16, 16)
 MIN_SCORE = 0.5
 MERGE_IOU = 0.3
+#: The smallest face BlazeFace finds, as a share of its input square's side (the Haar box's side):
+#: London faces placed at 0.16 all found, at 0.15 98%, at 0.12 15%, at 0.10 none (bench_groups.py).
+#: A whole 1024x681 photo letterboxed into the square holds the default smallest face (0.2 of its
+#: shorter side) at 0.13, so detect searches squares of the image where smaller faces are asked for.
+SMALLEST_SHARE = 0.16
 #: The cascade's box from the keypoints, fitted by least squares to the Haar boxes of the 1,432
 #: taiwanese and frl_london images both detectors find (exploration, sixteenth session): its side
 #: is SIDE_PER_EYES eye distances plus SIDE_PER_MOUTH eye-to-mouth distances, its centre
 #: CENTRE_TOWARDS_MOUTH of the way from the eyes' midpoint to the mouth. The remaining
 #: difference, 1.5-2.6% of the side in the centre and 6% in the side, is mostly the cascade's
 #: own: its scale steps of 1.2 quantise the side.
-#: The smallest face BlazeFace finds, as a share of its input square's side: 59 of 60 London faces
-#: placed at 0.15, 9 at 0.12, none at 0.10 (the Haar box's side; exploration, seventeenth session).
-#: A whole 1024x681 photo letterboxed into the square holds the default smallest face (0.2 of its
-#: shorter side) at 0.13, so detect searches squares of the image where smaller faces are asked for.
-SMALLEST_SHARE = 0.16
 SIDE_PER_EYES = 1.597
 SIDE_PER_MOUTH = 0.906
 CENTRE_TOWARDS_MOUTH = 0.240
+
 
 @dataclass(frozen=True)
 class Detection:

@@ -39,6 +39,7 @@ MODEL_FILE = "fer_mini_xception_logits.tflite"
 #: log-probabilities the eleventh session's models were trained on.
 BLOCKS = ("expression_logits", "expression_cnn")
 
+
 def _interpreter():
     """The network and its input and output tensors' indices (this thread's, emrec.litert)."""
     net = litert.network(MODEL_FILE)

@@ -25,16 +25,16 @@ _quiet_done = False
 
 @contextmanager
 def _without_the_delegate_line():
+    """The first allocation of the process with its stderr (fd 2) on /dev/null; later ones as they are."""
     global _quiet_done
     with _first:
         if _quiet_done:
             yield
             return
+        _quiet_done = True
         try:
             saved = os.dup(2)
         except OSError:  # no stderr to quieten
-            saved = None
-        if saved is None:
             yield
             return
         try:
@@ -44,7 +44,6 @@ def _without_the_delegate_line():
         finally:
             os.dup2(saved, 2)
             os.close(saved)
-            _quiet_done = True
 
 
 @dataclass(frozen=True)

@@ -118,7 +118,7 @@ def test_bench_occlusion_scores_the_first_london_faces(tmp_path):
 
 @needs_london
 def test_bench_groups_finds_the_masked_face_with_both_detectors(tmp_path):
-    res = _run_json(tmp_path, "bench_groups", "--limit", "6", "--repeats", "2")
+    res = _run_json(tmp_path, "bench_groups", "--limit", "6", "--repeats", "2", "--sizes", "3")
     assert res["groups"] == 2 and res["size"] == 3
     s = res["settings"]
     # The cascade finds some face in each group, so the default's fallback never looks: the same
@@ -131,3 +131,5 @@ def test_bench_groups_finds_the_masked_face_with_both_detectors(tmp_path):
     assert s["cascade alone"]["masked_groups"]["found_per_position"][1] < 1.0  # a masked face it missed
     assert s["both detectors"]["masked_groups"]["detectors"]["blazeface"] >= 1
     assert res["one_face_ms"]["both detectors"]["total"] > 0
+    found = res["smallest_face"]  # every face at 0.3 of the square, none at 0.1 (SMALLEST_SHARE: 0.16)
+    assert found["0.3"] == 1.0 and found["0.1"] == 0.0
