@@ -61,6 +61,12 @@ def add_no_fallback(parser: argparse.ArgumentParser) -> None:
                              "(BlazeFace) where it finds none")
 
 
+def add_both_detectors(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--both-detectors", action="store_true",
+                        help="run the fallback detector (BlazeFace) on every image too and add the faces the cascade "
+                             "missed, e.g. a masked or turned person in a group (~1.3x the time of a 1024x681 photo)")
+
+
 def cmd_recognize(args) -> int:
     for option, folder in (("--steps", args.steps), ("--annotate", args.annotate)):
         if folder:  # an output that can't be written is the command's error, found before any image
@@ -292,9 +298,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--stage", choices=EMOTION_STAGES, help="emotion stage whose answer is printed (default: the model's)")
     add_min_face(r)
     add_no_fallback(r)
-    r.add_argument("--both-detectors", action="store_true",
-                   help="run the fallback detector (BlazeFace) on every image too and add the faces the cascade "
-                        "missed, e.g. a masked or turned person in a group (~6.5 ms more a 1024x681 photo)")
+    add_both_detectors(r)
     r.set_defaults(func=cmd_recognize)
 
     t = sub.add_parser("train", help="train the five SVMs on a labelled image set")

@@ -108,6 +108,10 @@ def test_both_detectors_runs_the_fallback_beside_the_cascade():
     assert not common.make_recognizer(NodeConfig.from_values({})).detector.both_detectors
     for value in (True, "true"):  # ROS 1 may give a launch argument as text
         assert common.make_recognizer(NodeConfig.from_values({"both_detectors": value})).detector.both_detectors
+    # The start-up line says how faces are searched.
+    assert "faces from 0.2 of the shorter side; " in common.describe(NodeConfig.from_values({}))
+    line = common.describe(NodeConfig.from_values({"min_face": 0.1, "both_detectors": True}))
+    assert "faces from 0.1 of the shorter side, both detectors; " in line
 
 
 def test_params_yaml_sets_the_parameters_of_the_table():

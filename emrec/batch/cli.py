@@ -8,7 +8,7 @@ import logging
 import signal
 import sys
 
-from ..cli import add_min_face
+from ..cli import add_both_detectors, add_min_face
 from ..errors import EmrecError
 from ..recognizer import POINT_BACKENDS
 
@@ -42,9 +42,7 @@ def register(subparsers) -> None:
                    help=f"feature-point backend: {' or '.join(POINT_BACKENDS)} (default: the model's)")
     b.add_argument("--model", help="model file (default: the model shipped with emrec)")
     add_min_face(b)
-    b.add_argument("--both-detectors", action="store_true",
-                   help="also run the fallback face detector on every image and add the faces the cascade missed "
-                        "(a masked or turned person in a group; ~6.5 ms more a 1024x681 photo)")
+    add_both_detectors(b)
     b.add_argument("--chunk-size", type=int, default=None, metavar="K", help="images per task (default 32)")
     b.add_argument("--retry-errors", action="store_true", help="recognise again the images that have only error rows")
     b.add_argument("--dashboard", action="store_true", help="serve the local cluster's Dask dashboard on 127.0.0.1")

@@ -257,7 +257,8 @@ def describe(config: NodeConfig, recognizer=None) -> str:
     inputs = PATH_TOPIC + (f", camera {config.image_topic}" if config.image_topic else "")
     outputs = ", ".join([EMOTION_TOPIC, RESULT_TOPIC] + ([ANNOTATED_TOPIC] if config.publish_image else []))
     points = getattr(recognizer, "points", None) or config.points or "contour"
-    return (f"emrec node ready: model {config.model}{trained}, points {points}, "
+    faces = f"faces from {config.min_face:g} of the shorter side" + (", both detectors" if config.both_detectors else "")
+    return (f"emrec node ready: model {config.model}{trained}, points {points}, {faces}; "
             f"reads {roots}; subscribed to {inputs}; publishing {outputs}")
 
 

@@ -11,7 +11,8 @@ import ipaddress
 import logging
 import sys
 
-from ..cli import add_min_face
+from ..acquisition import DetectorOptions
+from ..cli import add_both_detectors, add_min_face
 from ..errors import EmrecError
 
 log = logging.getLogger("emrec.web")
@@ -68,7 +69,7 @@ def cmd_serve(args) -> int:
             model_out=args.model_out,
             max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
             allowed_hosts=allowed_hosts(args.host),
-            min_face=args.min_face,
+            detector=DetectorOptions(min_face_fraction=args.min_face, both_detectors=args.both_detectors),
         )
     except ValueError as exc:  # a data root that is not a folder
         raise EmrecError(str(exc)) from None
@@ -103,4 +104,5 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="folder whose images and datasets the API may read (repeatable); none: uploads only")
     s.add_argument("--max-upload-mb", type=float, default=10.0, help="upload size limit in MiB (default 10)")
     add_min_face(s)
+    add_both_detectors(s)
     s.set_defaults(func=cmd_serve)
