@@ -59,10 +59,10 @@ class DetectorOptions:
     both_detectors : run the fallback on every image, not only where the cascade finds none, and
         add the faces it finds that no face of the cascade overlaps: in a group, a masked or
         turned person beside people the cascade finds (bench_groups.py: a masked face beside two
-        others found 8.8% -> 100% of the time). ~6.5 ms more on a 1024x681 photo at the default
-        smallest face, three runs of BlazeFace (more for smaller faces: emrec.blazeface.windows);
-        off by default, as the thesis's one face per image needs no second detector. Needs
-        fallback.
+        others found 8.8% -> 100% of the time). ~1.3 times the time of a 1024x681 photo at the
+        default smallest face (20.4 -> 26.9 ms), three runs of BlazeFace (more for smaller faces:
+        emrec.blazeface.windows); off by default, as the thesis's one face per image needs no
+        second detector. Needs fallback.
     """
 
     scale_factor: float = 1.2

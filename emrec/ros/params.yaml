@@ -21,8 +21,8 @@ emrec:
     # half as large (further from the camera) at ~1.8 times the time per image
     min_face: 0.2
     # run the fallback face detector (BlazeFace) on every image too and add the faces the Haar
-    # cascade missed (a masked or turned person beside others; the result's faces); ~6.5 ms more
-    # a 1024x681 image
+    # cascade missed (a masked or turned person beside others; the result's faces); ~1.3 times
+    # the time of a 1024x681 image
     both_detectors: false
     # serve the web GUI (the thesis's four views, appendix E.2) beside the node at PORT or HOST:PORT
     # (host 127.0.0.1 unless given), showing each input as it arrives; needs emrec[web]; "": off

@@ -16,7 +16,7 @@
   <arg name="publish_image" default="false" doc="publish the annotated image on emrec/image"/>
   <arg name="rate_log_interval" default="10.0" doc="seconds between processing-rate log lines (0: off)"/>
   <arg name="min_face" default="0.2" doc="smallest face searched, as a share of the image's shorter side; 0.1: faces half as large, ~1.8x the time"/>
-  <arg name="both_detectors" default="false" doc="also run the fallback face detector on every image and add the faces the cascade missed (a masked person in a group); ~6.5 ms more a 1024x681 image"/>
+  <arg name="both_detectors" default="false" doc="also run the fallback face detector on every image and add the faces the cascade missed (a masked person in a group); ~1.3x the time of a 1024x681 image"/>
   <arg name="gui" default="" doc="PORT or HOST:PORT: serve the web GUI beside the node, as the thesis's launch opened its GUI (e.g. gui:=8000); empty: off"/>
 
   <node pkg="emrec" type="emrec_ros1_node" name="emrec" output="screen" launch-prefix="$(arg python)">
