@@ -41,6 +41,9 @@ MERGE_IOU = 0.3
 #: A whole 1024x681 photo letterboxed into the square holds the default smallest face (0.2 of its
 #: shorter side) at 0.13, so detect searches squares of the image where smaller faces are asked for.
 SMALLEST_SHARE = 0.16
+#: The most squares of one size detect searches (~2.5 ms each): a 1600x400 group at a smallest face
+#: of 0.1 takes 29 in all; only a strip many times longer than high would take more.
+MAX_WINDOWS = 64
 #: The cascade's box from the keypoints, fitted by least squares to the Haar boxes of the 1,432
 #: taiwanese and frl_london images both detectors find (exploration, sixteenth session): its side
 #: is SIDE_PER_EYES eye distances plus SIDE_PER_MOUTH eye-to-mouth distances, its centre
@@ -164,12 +167,14 @@ def windows(height: int, width: int, min_side: float | None = None) -> list[tupl
         # Faces up to `reach` must fit whole in a square; larger ones the next size finds. (A
         # panorama's shorter-side squares would need to overlap wholly: a quarter step at least.)
         step = side - min(0.75 * side, SMALLEST_SHARE * larger)
+        nx, ny = (int(np.ceil((length - side) / step)) + 1 for length in (width, height))
+        if nx * ny > MAX_WINDOWS:  # a strip of an image: fewer squares, further apart, not minutes
+            nx, ny = max(1, MAX_WINDOWS // ny), min(ny, MAX_WINDOWS)
 
-        def starts(length: int) -> list[int]:  # evenly spaced, at most `step` apart, the last at the end
-            n = int(np.ceil((length - side) / step)) + 1
+        def starts(length: int, n: int) -> list[int]:  # evenly spaced, the last at the end
             return sorted({int(round(v)) for v in np.linspace(0, length - side, n)})
 
-        found += [(x, y, side) for y in starts(height) for x in starts(width)]
+        found += [(x, y, side) for y in starts(height, ny) for x in starts(width, nx)]
     return found
 
 

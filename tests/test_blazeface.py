@@ -148,6 +148,9 @@ def test_its_windows_hold_the_smallest_face_searched():
         assert 0 <= x <= 1600 - side and 0 <= y <= 400 - side or side == 1600
     sides = sorted({side for _, _, side in blazeface.windows(400, 1600, 40)})
     assert sides[0] >= 40 / blazeface.SMALLEST_SHARE - 1 and sides[:-1] == [250, 400]
+    # A strip of an image: the squares of a size are capped, spread over its whole length.
+    strip = blazeface.windows(24, 10000, 24)
+    assert len(strip) == 1 + blazeface.MAX_WINDOWS and strip[-1] == (10000 - 24, 0, 24)
 
 
 def masked_group() -> np.ndarray:
