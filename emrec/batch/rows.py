@@ -21,7 +21,7 @@ face_x, face_y, face_w, face_h int32        the face box in input pixels (Result
 extended_x ... extended_h      int32        the box extended over the chin (its face["extended_box"])
 face_rotation                  float64      degrees the face was turned by to level its eyes (alignment)
 face_detector                  string       who found the face: haar (the thesis's cascade) or blazeface
-                                            (the fallback, where the cascade found none; emrec.blazeface)
+                                            (the fallback: where the cascade found none, or beside it; emrec.blazeface)
 emotion                        string       the emotion of the model's emotion stage (Result.emotion)
 emotion_stage                  string       that stage: thesis, fusion or single (emrec.emotion)
 emotion_{answer}               string       every answer: by distances, by angles (the thesis's stage),
