@@ -235,6 +235,8 @@ def test_overview_both_detectors_adds_the_masked_face_the_cascade_missed(page, t
     page.click("#start-afers")
     sync_api.expect(page.locator("#status")).to_contain_text("2 more faces outlined in blue (1 found by the fallback detector).")
     sync_api.expect(page.locator("#overlay rect.other-face")).to_have_count(2)
+    titles = page.locator("#overlay rect.other-face title").all_text_contents()
+    assert sum(t.endswith("; found by the fallback detector") for t in titles) == 1, titles
     page.uncheck("#both-detectors")
 
 

@@ -195,8 +195,10 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       const [fx, fy, fw, fh] = face.face.box;
       const rect = svg("rect", { class: face.error ? "other-face failed" : "other-face", x: fx, y: fy,
                                  width: fw, height: fh, "stroke-width": stroke });
-      rect.append(svg("title", {}, face.error ? `face ${i}: ${face.error.step} failed: ${face.error.reason}`
-                                              : `face ${i}: ${face.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage})`));
+      const byFallback = face.face.detector === "blazeface" ? "; found by the fallback detector" : "";
+      rect.append(svg("title", {}, (face.error ? `face ${i}: ${face.error.step} failed: ${face.error.reason}`
+                                               : `face ${i}: ${face.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage})`) +
+                                   byFallback));
       overlay.append(rect);
     }
     const [ex, ey, ew, eh] = result.face.extended_box;
