@@ -149,9 +149,9 @@ class Face:
     rotation : degrees the input was rotated by (counter-clockwise on screen) to make the frame.
     frame_to_input : 2x3 affine matrix from frame to input pixels (None: the frame is the input).
     detected : every face the detector found, as input-pixel boxes, largest first.
-    found_by : the detector that found the face: "haar" (the thesis's cascade), "blazeface" (the
-        fallback, DetectorOptions.fallback) or "given" (a box passed to acquire_face).
-    detectors : the detector of each of faces (both appear with DetectorOptions.both_detectors).
+    detectors : the detector that found each of faces: "haar" (the thesis's cascade), "blazeface"
+        (the fallback, DetectorOptions.fallback; beside the cascade with both_detectors) or "given"
+        (a box passed to acquire_face); empty: all the cascade's. found_by is the face's own.
     input_greys : the input's grey and equalised grey images (for a second, aligned pass).
     grey and frame may be given as zero-argument functions: they are made on first use
     (_Deferred). dataclasses.replace reads every field, and so makes them.
@@ -165,7 +165,6 @@ class Face:
     rotation: float = 0.0
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
-    found_by: str = "haar"
     detectors: tuple[str, ...] = ()
     input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
@@ -175,10 +174,13 @@ class Face:
         return dict(self.__dict__)
 
     def detector_of(self, box: Box) -> str:
-        """Which detector found `box`, one of faces (found_by for the face's own box)."""
-        if box == self.box or box not in self.faces or len(self.detectors) != len(self.faces):
-            return self.found_by
-        return self.detectors[self.faces.index(box)]
+        """Which detector found `box`, one of faces (Face.detectors)."""
+        return self.detectors[self.faces.index(box)] if self.detectors else "haar"
+
+    @property
+    def found_by(self) -> str:
+        """Which detector found the face's own box."""
+        return self.detector_of(self.box)
 
     def input_box(self, box: Box | None = None) -> Box:
         """A box of the frame (default: the face's box) as an axis-aligned box of input pixels."""
@@ -285,10 +287,14 @@ def _run_cascade(grey: np.ndarray, scale: float, scale_factor: float, min_neighb
             for x, y, bw, bh in (found if len(found) else [])]
 
 
+def smallest_face_px(grey: np.ndarray, options: DetectorOptions) -> int:
+    """The smallest face searched in this image, pixels (never under the cascade's 24 px window)."""
+    return max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
+
+
 def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
     """Every face of the Haar cascade in an equalised grey image, input pixels, largest first."""
-    h, w = grey.shape[:2]
-    min_side = max(24, int(round(min(h, w) * options.min_face_fraction)))
+    min_side = smallest_face_px(grey, options)
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
         scale = options.detection_min_px / min_side
@@ -304,7 +310,7 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
     first; none smaller than the cascade would have searched (options.min_face_fraction)."""
     from . import blazeface  # imported here: LiteRT is loaded only where the fallback runs
 
-    min_side = max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
+    min_side = smallest_face_px(grey, options)
     boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey, min_side))]
     return sorted((b for b in boxes if b.w >= min_side), key=lambda b: b.area, reverse=True)
 
@@ -418,7 +424,7 @@ def acquire_face(
         about the face's centre leaves that centre, and so the box, where it was.
     greys : the input's grey and equalised grey images, where already made (a second pass).
     detected : Face.detected where known already (a second pass keeps the first pass's).
-    found_by : Face.found_by where a box is given (a second pass keeps the first pass's).
+    found_by : the detector of a given box (Face.detectors; a second pass keeps the first pass's).
     search : which detectors look for the face (find_faces).
 
     The 270x300 face (Face.grey) and, where turned, the frame are made on first use; a face too
@@ -456,7 +462,6 @@ def acquire_face(
     if box is None:
         faces, detectors = find_faces(grey, options, search)
         box = closest_face(faces)
-        found_by = detectors[faces.index(box)]
     else:
         faces, detectors = [box], (found_by,)
     extended = extend_to_chin(box)
@@ -468,7 +473,7 @@ def acquire_face(
         detected = tuple(_input_box(frame_to_input, f) for f in faces)
     return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
                 rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
-                found_by=found_by, detectors=tuple(detectors), input_greys=greys)
+                detectors=tuple(detectors), input_greys=greys)
 
 
 def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:

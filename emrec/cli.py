@@ -31,14 +31,16 @@ def _progress(enabled: bool, desc: str, unit: str = "img"):
 
 
 def _recognizer(args) -> Recognizer:
-    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage, detector=_detector(args))
+    return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage,
+                      detector=detector_options(args))
 
 
-def _detector(args) -> DetectorOptions:
-    both = getattr(args, "both_detectors", False)
-    if both and args.no_fallback:
+def detector_options(args) -> DetectorOptions:
+    """The face detection of a command's --min-face, --no-fallback and --both-detectors (those it has)."""
+    both, alone = getattr(args, "both_detectors", False), getattr(args, "no_fallback", False)
+    if both and alone:
         raise EmrecError("--both-detectors runs the fallback detector on every image; drop --no-fallback")
-    return DetectorOptions(min_face_fraction=args.min_face, fallback=not args.no_fallback, both_detectors=both)
+    return DetectorOptions(min_face_fraction=args.min_face, fallback=not alone, both_detectors=both)
 
 
 def min_face_argument(text: str) -> float:
@@ -223,7 +225,7 @@ def cmd_train(args) -> int:
     ds = load_dataset(args.data)
     print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
     _print_unlabelled(ds)
-    rec = Recognizer(model=None, points=args.points or "contour", align=args.align, detector=_detector(args))
+    rec = Recognizer(model=None, points=args.points or "contour", align=args.align, detector=detector_options(args))
     report = rec.train(
         ds, grouped=args.grouped, folds=args.folds, seed=args.seed, fixed_parameters=args.fixed,
         extra_combinations=not args.no_extra_combinations, n_jobs=args.jobs,

@@ -11,8 +11,7 @@ import ipaddress
 import logging
 import sys
 
-from ..acquisition import DetectorOptions
-from ..cli import add_both_detectors, add_min_face
+from ..cli import add_both_detectors, add_min_face, detector_options
 from ..errors import EmrecError
 
 log = logging.getLogger("emrec.web")
@@ -69,7 +68,7 @@ def cmd_serve(args) -> int:
             model_out=args.model_out,
             max_upload_bytes=int(args.max_upload_mb * 1024 * 1024),
             allowed_hosts=allowed_hosts(args.host),
-            detector=DetectorOptions(min_face_fraction=args.min_face, both_detectors=args.both_detectors),
+            detector=detector_options(args),
         )
     except ValueError as exc:  # a data root that is not a folder
         raise EmrecError(str(exc)) from None
