@@ -203,8 +203,9 @@ def detect(grey: np.ndarray, min_side: float | None = None) -> list[Detection]:
             found += _detect_square(grey)
             continue
         # A face cut by a window's edge inside the image is whole in an overlapping window: only
-        # detections wholly inside are kept (a half face would be a second, wrong box).
-        low = np.array([0.0 if x == 0 else x, 0.0 if y == 0 else y])
+        # detections wholly inside are kept (a half face would be a second, wrong box). At the
+        # image's own edges there is no other window: a face running off the image stays.
+        low = np.array([-np.inf if x == 0 else x, -np.inf if y == 0 else y])
         high = np.array([np.inf if x + side == w else x + side, np.inf if y + side == h else y + side])
         offset = np.array([x, y], float)
         for d in _detect_square(grey[y:y + side, x:x + side]):

@@ -178,6 +178,15 @@ def test_in_a_wide_group_photo_the_fallback_finds_the_faces_its_whole_image_run_
     assert sorted(tile_of(b) for b in found) == [0, 1, 2]
 
 
+def test_a_face_running_off_a_wide_images_edge_is_found_in_its_squares(group):
+    """The group's left face moved so that its box starts left of the image: the squares' search
+    keeps it (only edges inside the image cut detections away)."""
+    shifted = np.ascontiguousarray(group[:, 150:])  # the left face's box now starts left of x 0
+    grey = equalised_grey(shifted)
+    assert min(d.corners[0, 0] for d in blazeface.detect(grey, 80)) < 0
+    assert 0 in {tile_of(Box(b.x + 150, b.y, b.w, b.h)) for b in fallback_faces(grey)}
+
+
 def test_both_detectors_add_the_faces_the_cascade_missed_beside_the_ones_it_found(group, tmp_path):
     default = Recognizer().recognize(group)
     assert [f.face["detector"] for f in default.faces] == ["haar", "haar"]
