@@ -117,7 +117,9 @@ def cmd_recognize(args) -> int:
                     d = result.au_codes[kind]
                     log.info("  AUs %s: ROI1 %s; ROI2 %s", "by distances" if kind == "distances" else "of the regions",
                              facs.describe_code(d["roi1"]), facs.describe_code(d["roi2"]))
-            log.info("  face %s of %d found; wrinkles %s", result.face["box"], result.faces_found, result.wrinkles)
+            fallback = result.detectors.count("blazeface")
+            log.info("  face %s of %d found%s; wrinkles %s", result.face["box"], result.faces_found,
+                     f" ({fallback} by the fallback detector)" if fallback else "", result.wrinkles)
             log.info("  emotion by stage (%s shown): %s", result.emotion_stage, result.emotions)
     return 1 if failed == len(images) + empty_folders else 0
 

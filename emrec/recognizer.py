@@ -159,6 +159,9 @@ class Result:
         annotates it needs no second read); not in JSON.
     faces_found : how many faces the detector found (more than len(faces) where recognize was
         given max_faces).
+    detectors : the detector of each face found, largest first (Face.detectors: "haar", or
+        "blazeface" for a face only the fallback found), recognised or not; not in JSON (each
+        face of faces has its own face["detector"]).
     timings_ms : the image's, every face's stages summed into the same stages.
     """
 
@@ -180,6 +183,7 @@ class Result:
     emotions: dict[str, str] = field(default_factory=dict)
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
     image: np.ndarray | None = field(default=None, repr=False, compare=False)
+    detectors: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         d = {"source": self.source, "emotion_stage": self.emotion_stage, **{k: getattr(self, k) for k in FACE_FIELDS}}
@@ -667,6 +671,8 @@ class Recognizer:
             step_imgs = step_images(a.image, a.face, a.contours, a.points)
         return Result(source=source, **{k: getattr(closest, k) for k in FACE_FIELDS}, faces=faces,
                       faces_found=len(a.detection.faces) if a.detection is not None else 1,
+                      detectors=(tuple(a.detection.detector_of(b) for b in a.detection.faces)
+                                 if a.detection is not None else (a.face.found_by,)),
                       timings_ms=timings, emotion_stage=self.emotion_stage, steps=step_imgs, image=a.image)
 
     def _recognize_other(self, first: Analysis, box: Box, source: str | None, timings: dict) -> FaceResult:

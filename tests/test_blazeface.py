@@ -192,6 +192,7 @@ def test_both_detectors_add_the_faces_the_cascade_missed_beside_the_ones_it_foun
     assert [f.face["detector"] for f in default.faces] == ["haar", "haar"]
     both = Recognizer(detector=DetectorOptions(both_detectors=True)).recognize(group)
     assert len(both.faces) == both.faces_found == 3 and all(f.error is None for f in both.faces)
+    assert both.detectors == tuple(f.face["detector"] for f in both.faces) and default.detectors == ("haar", "haar")
     by_tile = {tile_of(Box(*f.face["box"])): f for f in both.faces}
     assert {t: f.face["detector"] for t, f in by_tile.items()} == {0: "haar", 1: "blazeface", 2: "haar"}
     # The cascade's faces are recognised as without the second detector.
@@ -207,6 +208,11 @@ def test_both_detectors_add_the_faces_the_cascade_missed_beside_the_ones_it_foun
     assert proc.returncode == 0, proc.stderr
     lines = [line for line in proc.stdout.splitlines() if line.startswith(f"{path} face ")]
     assert len(lines) == 3 and sum("face found by the fallback detector" in line for line in lines) == 1
+    # The one-line output recognises the closest face only; -v counts the faces the fallback found.
+    verbose = subprocess.run([sys.executable, "-m", "emrec.cli", "-v", "recognize", "--both-detectors", str(path)],
+                             capture_output=True, text=True, timeout=300)
+    assert verbose.returncode == 0, verbose.stderr
+    assert "of 3 found (1 by the fallback detector)" in verbose.stderr
     clash = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", "--both-detectors", "--no-fallback", str(path)],
                            capture_output=True, text=True, timeout=300)
     assert clash.returncode == 2 and "drop --no-fallback" in clash.stderr
