@@ -684,28 +684,13 @@ def test_serve_refuses_a_data_root_that_is_not_a_folder(tmp_path):
 def test_serve_both_detectors_sets_the_servers_detection(tmp_path):
     """`emrec serve --both-detectors` over real HTTP: /api/config says so, and the Overview's box
     starts from it."""
-    import subprocess
-    import sys
-
     import httpx
 
-    from test_ros_common import free_port  # noqa: E402  (the tests folder)
+    from serving import emrec_serve  # noqa: E402  (the tests folder)
 
-    port = free_port()
-    proc = subprocess.Popen([sys.executable, "-m", "emrec.cli", "serve", "--port", str(port), "--both-detectors",
-                             "--min-face", "0.1"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=tmp_path)
-    try:
-        end, config = time.monotonic() + 120, None
-        while time.monotonic() < end and proc.poll() is None and config is None:
-            try:
-                config = httpx.get(f"http://127.0.0.1:{port}/api/config", timeout=2).json()
-            except httpx.HTTPError:
-                time.sleep(0.2)
-        assert config is not None, "emrec serve did not answer"
-        assert config["both_detectors"] is True and config["min_face"] == 0.1
-    finally:
-        proc.terminate()
-        proc.wait(timeout=20)
+    with emrec_serve(["--both-detectors", "--min-face", "0.1"], cwd=tmp_path, log_path=tmp_path / "serve.log") as base:
+        config = httpx.get(base + "api/config", timeout=10).json()
+    assert config["both_detectors"] is True and config["min_face"] == 0.1
 
 
 def test_the_serve_command_loads_no_web_framework_until_it_runs():

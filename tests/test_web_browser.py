@@ -19,8 +19,6 @@ import csv
 import os
 import re
 import shutil
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -34,7 +32,7 @@ from emrec.facs import AU_NAMES
 from emrec.steps import STEP_NAMES
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed: tools/setup.sh test")
-from test_ros_common import free_port  # noqa: E402  (no ROS needed: the node's shared logic only)
+from serving import emrec_serve  # noqa: E402  (the tests folder)
 from test_web_api import taiwanese_roots  # noqa: E402  (the same small labelled folders as the API tests)
 
 CHROMIUM = "/usr/bin/chromium"
@@ -44,7 +42,6 @@ REPO = Path(__file__).resolve().parents[1]
 OUTPUT = Path(os.environ.get("EMREC_TEST_OUTPUT", REPO / "out" / "test-web"))
 DOC_SCREENSHOTS = REPO / "docs" / "screenshots"
 UPDATE_SCREENSHOTS = os.environ.get("EMREC_UPDATE_SCREENSHOTS") == "1"
-START_TIMEOUT = 60  # s, server start-up (imports, model) on a busy machine
 # ms, a training or evaluation on ~20 images (on the 55/45 partition: ~700 images and a grid search)
 JOB_TIMEOUT = 1_800_000 if UPDATE_SCREENSHOTS else 150_000
 UI_TIMEOUT = 30_000  # ms, anything else the page does
@@ -107,41 +104,12 @@ def sizes(data_root) -> dict[str, int]:
 
 @pytest.fixture(scope="module")
 def server(data_root, taiwanese, tmp_path_factory):
-    """`emrec serve` on 127.0.0.1 and a free port; stopped at the end, also when a test fails."""
+    """`emrec serve` on 127.0.0.1 and a free port (tests/serving.py); stopped at the end."""
     work = tmp_path_factory.mktemp("server")
     log_path = work / "server.log"
-    proc = None
-    try:
-        for _attempt in range(3):  # a free port can be taken between choosing and binding it
-            port = free_port()
-            with open(log_path, "a") as log:
-                proc = subprocess.Popen(
-                    [sys.executable, "-m", "emrec.cli", "serve", "--host", "127.0.0.1", "--port", str(port),
-                     "--data-root", str(data_root), str(taiwanese), "--model-out", str(work / "model.json")],
-                    stdout=log, stderr=subprocess.STDOUT, cwd=work)
-            base = f"http://127.0.0.1:{port}/"
-            end = time.monotonic() + START_TIMEOUT
-            while time.monotonic() < end and proc.poll() is None:
-                try:
-                    if httpx.get(base + "api/health", timeout=2).status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.2)
-            else:
-                if proc.poll() is None:
-                    pytest.fail(f"emrec serve did not answer within {START_TIMEOUT} s:\n{log_path.read_text()}")
-                continue  # it exited (port taken?): try another port
-            yield {"url": base, "model": work / "model.json", "log": log_path}
-            return
-        pytest.fail(f"emrec serve did not start:\n{log_path.read_text()}")
-    finally:
-        if proc is not None and proc.poll() is None:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+    args = ["--data-root", str(data_root), str(taiwanese), "--model-out", str(work / "model.json")]
+    with emrec_serve(args, cwd=work, log_path=log_path) as base:
+        yield {"url": base, "model": work / "model.json", "log": log_path}
 
 
 @pytest.fixture(scope="module")

@@ -403,10 +403,8 @@ def iter_chunk_rows(
 # --------------------------------------------------------------------------- the Python API
 
 
-def _iter_tables(paths, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight):
+def _iter_tables(files, client, spec, n_workers, chunk_size, max_in_flight):
     """(schema, Arrow table per completed chunk) of the Python API's arguments."""
-    files = image_paths(paths)
-    spec = RecognizerSpec.create(model, points, min_face, both_detectors)
     schema = spec.schema()
     yield schema
     if not files:
@@ -434,7 +432,8 @@ def iter_recognize(
     For very large inputs: memory holds only the chunks in flight. Rows come in completion
     order; columns as in emrec.batch.rows. Arguments as in recognize_many.
     """
-    tables = _iter_tables(paths, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight)
+    spec = RecognizerSpec.create(model, points, min_face, both_detectors)
+    tables = _iter_tables(image_paths(paths), client, spec, n_workers, chunk_size, max_in_flight)
     next(tables)
     for table in tables:
         yield to_pandas(table)
@@ -475,7 +474,8 @@ def recognize_many(
     import pyarrow as pa
 
     files = image_paths(paths)
-    tables = _iter_tables(files, client, model, points, min_face, both_detectors, n_workers, chunk_size, max_in_flight)
+    spec = RecognizerSpec.create(model, points, min_face, both_detectors)
+    tables = _iter_tables(files, client, spec, n_workers, chunk_size, max_in_flight)
     schema = next(tables)
     table = pa.concat_tables([schema.empty_table(), *tables])
     order = {f: i for i, f in enumerate(files)}
