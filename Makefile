@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -29,6 +29,10 @@ benchmark-occlusion: setup
 # Three frl_london faces an image, the middle one masked: which detector finds which (about 2 minutes).
 benchmark-groups: setup
 	.venv/bin/python benchmarks/bench_groups.py
+
+# frl_london's faces cut to tight crops, with and without the bordered search (about 5 minutes).
+benchmark-crops: setup
+	.venv/bin/python benchmarks/bench_crops.py
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

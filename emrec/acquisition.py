@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 import threading
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable
 
 import cv2
@@ -63,6 +63,9 @@ class DetectorOptions:
         default smallest face (20.4 -> 26.9 ms), three runs of BlazeFace (more for smaller faces:
         emrec.blazeface.windows); off by default, as the thesis's one face per image needs no
         second detector. Needs fallback.
+    crop_border : for face crops (detect_faces): where the cascade finds no face, or one of at
+        least FACE_CROP_SHARE of the image's shorter side, it searches again on the image with a
+        border of this share of the shorter side, its edge pixels replicated. 0: never (thesis()).
     """
 
     scale_factor: float = 1.2
@@ -72,9 +75,13 @@ class DetectorOptions:
     retry: bool = True
     fallback: bool = True
     both_detectors: bool = False
+    crop_border: float = 0.25
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
+        border = self.crop_border
+        if isinstance(border, bool) or not isinstance(border, (int, float)) or not 0 <= border <= 1:
+            raise ValueError(f"crop_border is a share of the image's shorter side in [0, 1], not {self.crop_border!r}")
         if self.both_detectors and not self.fallback:
             raise ValueError("both_detectors runs the fallback detector on every image: it can't be on without the fallback")
 
@@ -85,7 +92,7 @@ class DetectorOptions:
         The default options find the same faces (on taiwanese and London images: 8 misses in
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
-        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False)
+        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False, crop_border=0.0)
 
 
 def check_min_face(fraction: float) -> float:
@@ -292,13 +299,60 @@ def smallest_face_px(grey: np.ndarray, options: DetectorOptions) -> int:
     return max(24, int(round(min(grey.shape[:2]) * options.min_face_fraction)))
 
 
+#: A face of at least this share of the image's shorter side may be the inner face of a face crop
+#: (detect_faces; a crop to the cascade's own box: 0.80): the taiwanese portraits' faces are 0.67
+#: of it (median; 289 of 1,232 over 0.7, searched twice, none of their results moved), the face of
+#: bench_core.py's 1024x681 image 0.58, London's 0.40. At 0.6, 9 taiwanese faces moved.
+FACE_CROP_SHARE = 0.7
+#: The bordered search's face replaces the first one where it is at least this much larger: a step
+#: of the cascade's 1.2 scale steps, not the few per cent that any change of the image moves a box.
+FACE_CROP_GROWTH = 1.2
+#: Where a face was found, the bordered search is after a larger one: it looks only at windows of
+#: at least this share of the first face's side, on the image shrunk as for the first search (so
+#: the windows it looks at are the first search's): ~5 ms instead of ~13 on a 256 px crop.
+BORDERED_WINDOWS = 0.7
+
+
 def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
-    """Every face of the Haar cascade in an equalised grey image, input pixels, largest first."""
+    """Every face of the Haar cascade in an equalised grey image, input pixels, largest first.
+
+    A face crop (an image that is little more than a face: another detector's output, a dataset
+    of cropped faces) leaves the cascade no head around the face, and it finds the inner face, a
+    fifth smaller and lower than on the uncropped image, or no face (the 102 neutral London faces
+    cropped to their Haar box: the box 0.80 of its side, 8 missed; crops a tenth tighter: 87
+    missed, most of the others a small false face inside the face). So where
+    it finds no face, or one of at least FACE_CROP_SHARE of the shorter side, the search runs again
+    on the image with a border of options.crop_border of its shorter side (its edge pixels
+    replicated, as crop_padded fills a box that runs off the image), and its faces, which may run
+    off the image, are taken where the first search found none or where its largest face is
+    FACE_CROP_GROWTH times the first one's or more (benchmarks/bench_crops.py).
+    """
     min_side = smallest_face_px(grey, options)
+    faces = _search(grey, options, min_side)
+    short = min(grey.shape[:2])
+    if options.crop_border and (not faces or faces[0].w >= FACE_CROP_SHARE * short):
+        k = int(round(options.crop_border * short))
+        bordered = cv2.copyMakeBorder(grey, k, k, k, k, cv2.BORDER_REPLICATE)
+        # On the first search's shrunk image (one shrunk for larger faces finds larger boxes
+        # around any face: 729 of the 1,232 taiwanese ones moved); where a face was found, only
+        # the windows of BORDERED_WINDOWS of it and more, and no finer retry.
+        found = [Box(b.x - k, b.y - k, b.w, b.h)
+                 for b in _search(bordered, replace(options, retry=False) if faces else options, min_side,
+                                  int(BORDERED_WINDOWS * faces[0].w) if faces else 0)]
+        if found and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w):
+            faces = found
+    return faces
+
+
+def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least: int = 0) -> list[Box]:
+    """The cascade's faces of at least min_side pixels, on the image shrunk so that such a face is
+    options.detection_min_px (then at finer steps on a larger copy where options.retry and none);
+    at_least: on the same shrunk image, only the windows of at least so many pixels."""
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
         scale = options.detection_min_px / min_side
-    boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors, max(24, int(round(min_side * scale))))
+    boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors,
+                         max(24, int(round(max(min_side, at_least) * scale))))
     if not boxes and options.retry and scale < 1.0:
         scale = min(1.0, 2 * scale)
         boxes = _run_cascade(grey, scale, 1.1, options.min_neighbors, max(24, int(round(min_side * scale))))

@@ -12,6 +12,7 @@ import importlib.util
 import threading
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from .acquisition import Box, Face
@@ -69,13 +70,23 @@ def _predictor():
 
 
 def detect_landmarks(grey: np.ndarray, box: Box) -> np.ndarray:
-    """The 68 iBUG landmarks, (68, 2) float input pixels, of the face in `box` of a grey image."""
+    """The 68 iBUG landmarks, (68, 2) float input pixels, of the face in `box` of a grey image.
+
+    A box that runs off the image (a face crop's, acquisition.detect_faces) is searched on the
+    image with its edge pixels replicated around it, as the normalisation fills such a box:
+    dlib reads the pixels outside an image as black, and a black band where the cheeks and
+    chin should be pulls the jaw's points in.
+    """
     import dlib
 
+    h, w = grey.shape[:2]
+    pad = max(0, -box.x, -box.y, box.x + box.w - w, box.y + box.h - h)
+    if pad:
+        grey = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
     predictor, grey = _predictor(), np.ascontiguousarray(grey)
     with _lock:
-        shape = predictor(grey, dlib.rectangle(box.x, box.y, box.x + box.w, box.y + box.h))
-    return np.array([[p.x, p.y] for p in shape.parts()], dtype=np.float64)
+        shape = predictor(grey, dlib.rectangle(box.x + pad, box.y + pad, box.x + box.w + pad, box.y + box.h + pad))
+    return np.array([[p.x - pad, p.y - pad] for p in shape.parts()], dtype=np.float64)
 
 
 #: MPEG4_FROM_IBUG as two index arrays in POINT_IDS order: each point is the mean of its first and

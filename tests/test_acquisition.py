@@ -370,3 +370,64 @@ def test_shrink_for_detection_in_one_area_step():
     fast = detect_faces(grey)[0]
     thesis = detect_faces(grey, DetectorOptions.thesis())[0]
     assert iou(fast, thesis) > 0.7
+
+
+def face_crop(image: np.ndarray, box: Box, margin: float, side: int = 256) -> tuple[np.ndarray, Box]:
+    """A face crop as another detector gives one (bench_crops.py's): a square of (1 + 2 margin)
+    box sides about the face, to the chin, shrunk to `side`; with `box` in the crop's pixels."""
+    half = box.w * (0.5 + margin)
+    cx, cy = box.x + box.w / 2, box.y + 0.6 * box.h
+    square = Box(int(round(cx - half)), int(round(cy - half)), int(round(2 * half)), int(round(2 * half)))
+    s = side / square.w
+    crop = cv2.resize(crop_padded(image, square), (side, side), interpolation=cv2.INTER_AREA)
+    return crop, Box(int(round((box.x - square.x) * s)), int(round((box.y - square.y) * s)), int(round(box.w * s)),
+                     int(round(box.h * s)))
+
+
+def test_a_face_crop_tighter_than_the_cascades_box_is_found_with_a_border():
+    """Crops a tenth inside the cascade's box (as dlib's and BlazeFace's boxes are): without the
+    head around it the cascade finds no face in most; where it finds none, the bordered search
+    finds the face, its box running off the crop where the whole image's box lies. (Where it
+    finds a small false face instead, there is no second search: london_003_neutral.)"""
+    searched = 0
+    for fixture in ALL_FIXTURES:
+        image = read_image(fixture)
+        crop, expected = face_crop(image, detect_faces(equalised_grey(image))[0], -0.1)
+        grey = equalised_grey(crop)
+        if detect_faces(grey, DetectorOptions(crop_border=0.0)):
+            continue
+        searched += 1
+        found = detect_faces(grey)
+        assert len(found) == 1 and iou(found[0], expected) > 0.65, fixture.name
+        assert found[0].x < 0 and found[0].y < 0
+    assert searched >= 5
+
+
+def test_a_crop_to_the_cascades_own_box_is_found_whole_not_as_its_inner_face():
+    """Cropped to its own box the cascade finds the inner face, a fifth smaller (the crop's point
+    errors and answers in bench_crops.py); with the border, the face of the whole image."""
+    image = read_image(FIXTURES / "london_002_happy.jpg")
+    crop, expected = face_crop(image, detect_faces(equalised_grey(image))[0], 0.0)
+    grey = equalised_grey(crop)
+    inner = detect_faces(grey, DetectorOptions(crop_border=0.0))[0]
+    assert inner.w < 0.85 * expected.w and iou(inner, expected) < 0.7
+    found = detect_faces(grey)[0]
+    assert found.w >= 1.2 * inner.w and iou(found, expected) > 0.85
+
+
+@pytest.mark.parametrize("fixture", ALL_FIXTURES, ids=lambda p: p.stem)
+def test_the_bordered_search_leaves_whole_photos_alone(fixture, greys):
+    """A face under FACE_CROP_SHARE of the shorter side is not searched again: the same boxes."""
+    from emrec.acquisition import FACE_CROP_SHARE
+
+    grey = greys[fixture.stem]
+    found = detect_faces(grey)
+    assert found and found[0].w < FACE_CROP_SHARE * min(grey.shape)
+    assert found == detect_faces(grey, DetectorOptions(crop_border=0.0))
+
+
+def test_detector_options_crop_border_is_a_share_and_off_in_the_thesis_options():
+    assert DetectorOptions().crop_border == 0.25 and DetectorOptions.thesis().crop_border == 0
+    for bad in (-0.1, 1.5, float("nan"), True, "0.1"):
+        with pytest.raises(ValueError, match=r"crop_border is a share"):
+            DetectorOptions(crop_border=bad)

@@ -133,3 +133,17 @@ def test_bench_groups_finds_the_masked_face_with_both_detectors(tmp_path):
     assert res["one_face_ms"]["both detectors"]["total"] > 0
     found = res["smallest_face"]  # every face at 0.3 of the square, none at 0.1 (SMALLEST_SHARE: 0.16)
     assert found["0.3"] == 1.0 and found["0.1"] == 0.0
+
+
+@needs_london
+def test_bench_crops_finds_the_faces_of_tight_crops_with_the_border(tmp_path):
+    res = _run_json(tmp_path, "bench_crops", "--limit", "3", "--points", "landmarks", "--margins", "-0.1", "0.4")
+    assert res["images"] == 6 and res["side"] == 256
+    rows = res["points"]["landmarks"]
+    assert rows["whole image"]["recognised"] == 1.0
+    tight, loose = rows["margin -0.1"], rows["margin 0.4"]
+    # Crops inside the cascade's box: without the border the cascade misses the faces (what else
+    # finds something finds the wrong part of the face), with it they are read; a loose crop has
+    # the head around the face and is read the same either way.
+    assert tight["bordered search (default)"]["seven_class"] > tight["no border"]["seven_class"]
+    assert loose["bordered search (default)"] == {**loose["no border"], "face_acquisition_ms": loose["bordered search (default)"]["face_acquisition_ms"]}

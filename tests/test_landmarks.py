@@ -93,3 +93,33 @@ def test_one_predictor_serves_several_threads_alike():
     with ThreadPoolExecutor(4) as pool:
         together = list(pool.map(lambda _: detect_landmarks(grey, box), range(40)))
     assert alone.shape == (68, 2) and all(np.array_equal(alone, marks) for marks in together)
+
+
+def test_a_box_running_off_the_image_is_searched_on_its_replicated_border():
+    """A face crop's box (acquisition.detect_faces) runs off the image: dlib would read black
+    there and pull the jaw in; it is searched on the image with its border replicated, as the
+    normalisation fills the box, and the points come back in the image's own pixels."""
+    import dlib
+
+    from emrec.acquisition import Box, detect_faces, equalised_grey
+    from emrec.imageio import read_image
+    from emrec.landmarks import _predictor, detect_landmarks
+    from test_acquisition import face_crop  # noqa: E402  (the tests folder)
+
+    image = read_image(FIXTURES / "london_001_happy.jpg")
+    box = detect_faces(equalised_grey(image))[0]
+    whole = detect_landmarks(cv2.cvtColor(image, cv2.COLOR_BGR2GRAY), box)
+    crop, inside = face_crop(image, box, -0.1)
+    assert inside.x < 0 and inside.y < 0
+    grey = cv2.cvtColor(crop, cv2.COLOR_BGR2GRAY)
+    marks = detect_landmarks(grey, inside)
+    pad = -min(inside.x, inside.y)
+    padded = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_REPLICATE)
+    np.testing.assert_array_equal(marks + pad, detect_landmarks(padded, Box(inside.x + pad, inside.y + pad, inside.w, inside.h)))
+    # Against the whole image's landmarks, moved into the crop: the jaw (iBUG 0-16) is where it is.
+    truth = (whole - (box.x, box.y)) * (inside.w / box.w) + (inside.x, inside.y)
+    iod = np.hypot(*(truth[36:42].mean(axis=0) - truth[42:48].mean(axis=0)))
+    black = _predictor()(np.ascontiguousarray(grey), dlib.rectangle(inside.x, inside.y, inside.x + inside.w, inside.y + inside.h))
+    black = np.array([[p.x, p.y] for p in black.parts()], dtype=np.float64)
+    jaw = lambda m: np.hypot(*(m[:17] - truth[:17]).T).mean() / iod  # noqa: E731
+    assert jaw(marks) < 0.02 < jaw(black)
