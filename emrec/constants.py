@@ -17,9 +17,13 @@ FACE_HEIGHT = 300
 #: a larger value pushes the eyes across the ROI split.
 CHIN_EXTENSION = 0.10
 
-#: Smallest face (box side, input pixels) from which 270x300 is still worth making: below it
-#: the features are a few pixels wide and the result would be a guess (not in the thesis).
-MIN_FACE_SIZE = 64
+#: Smallest face (box side, input pixels) from which 270x300 is still worth making (not in the
+#: thesis). London faces placed in a 640x480 frame (benchmarks/bench_face_size.py, the default
+#: model, 7-class / neutral vs happy): 64% / 88% at 128 px, 56% / 83% at 64, 54% / 79% at 48, 43% /
+#: 68% at 40; at 32 px, with this limit lowered (exploration, half the set), 37% / 73%: the
+#: features are a few pixels wide. It was 64 until the eighteenth session, which refused the
+#: ~60 px face of a person 3 m from a VGA camera.
+MIN_FACE_SIZE = 40
 
 # --- Region segmentation (section 5.2.1, Figures 5.4-5.8) --------------------------------------
 #: ROI1 / ROI2 are split at half the face height.

@@ -147,3 +147,14 @@ def test_bench_crops_finds_the_faces_of_tight_crops_with_the_border(tmp_path):
     # the head around the face and is read the same either way.
     assert tight["bordered search (default)"]["seven_class"] > tight["no border"]["seven_class"]
     assert loose["bordered search (default)"] == {**loose["no border"], "face_acquisition_ms": loose["bordered search (default)"]["face_acquisition_ms"]}
+
+
+@needs_london
+def test_bench_face_size_reads_faces_over_the_limit_and_refuses_the_ones_under_it(tmp_path):
+    from emrec.constants import MIN_FACE_SIZE
+
+    res = _run_json(tmp_path, "bench_face_size", "--limit", "3", "--points", "landmarks", "--sides", "30", "64")
+    assert res["images"] == 6 and res["min_face_size"] == MIN_FACE_SIZE
+    rows = res["points"]["landmarks"]
+    assert rows["64"]["recognised"] == 1.0 and rows["64"]["failed_steps"] == {}
+    assert rows["30"]["recognised"] < 0.5 and rows["30"]["failed_steps"].get("normalisation", 0) >= 3

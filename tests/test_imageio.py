@@ -418,10 +418,10 @@ def _face_in_canvas(face_side: int, canvas: int = 200) -> np.ndarray:
 
 
 def test_face_too_small_for_the_normalisation(tmp_path, recognizer):
-    """A ~40 px face on a 200x200 canvas: either the detector misses it or the normalisation
+    """A ~30 px face on a 200x200 canvas: either the detector misses it or the normalisation
     refuses it as too small; never a 270x300 face blown up from a few pixels."""
     path = tmp_path / "small_face.png"
-    assert cv2.imwrite(str(path), _face_in_canvas(40))
+    assert cv2.imwrite(str(path), _face_in_canvas(30))
     with pytest.raises(StepError) as info:
         recognizer.recognize(path)
     exc = info.value
@@ -432,11 +432,12 @@ def test_face_too_small_for_the_normalisation(tmp_path, recognizer):
         assert f"{FACE_WIDTH}x{FACE_HEIGHT}" in exc.reason
 
 
-def test_face_of_50_px_reaches_the_normalisation_error(tmp_path, recognizer):
-    """Between the cascade's 24 px window and MIN_FACE_SIZE: the detector finds it, the
-    normalisation refuses it, saying how large the face is and how large it must be."""
-    path = tmp_path / "face50.png"
-    img = _face_in_canvas(48)
+def test_face_of_30_px_reaches_the_normalisation_error(tmp_path, recognizer):
+    """Between the cascade's 24 px window and MIN_FACE_SIZE: the detector finds it (on a 120 px
+    canvas, whose smallest face searched is the window), the normalisation refuses it, saying how
+    large the face is and how large it must be."""
+    path = tmp_path / "face30.png"
+    img = _face_in_canvas(32, canvas=120)
     boxes = detect_faces(equalised_grey(img))
     assert boxes and max(b.w for b in boxes) < MIN_FACE_SIZE, f"expected a detected face under {MIN_FACE_SIZE} px: {boxes}"
     assert cv2.imwrite(str(path), img)
@@ -445,6 +446,16 @@ def test_face_of_50_px_reaches_the_normalisation_error(tmp_path, recognizer):
     assert_step_error(info.value, STEP_NORMALISATION, path)
     assert re.search(r"face of \d+x\d+ px is too small", info.value.reason)
     assert f"at least {MIN_FACE_SIZE} px" in info.value.reason
+
+
+def test_the_face_of_a_person_a_few_metres_from_a_vga_camera_is_recognised(tmp_path):
+    """~56 px in a 480 px high frame (3 m from a 60-degree VGA camera): found with --min-face
+    0.1 and normalised (refused as too small while the limit was 64 px; bench_face_size.py)."""
+    from emrec import DetectorOptions, Recognizer
+
+    img = _face_in_canvas(56, canvas=480)
+    r = Recognizer(detector=DetectorOptions(min_face_fraction=0.1)).recognize(img)
+    assert 48 <= r.face["box"][2] < 64 and r.emotion in EMOTIONS and len(r.points) == 19
 
 
 def test_face_above_the_minimum_is_recognised(tmp_path, recognizer):
@@ -456,7 +467,7 @@ def test_face_above_the_minimum_is_recognised(tmp_path, recognizer):
     assert len(r.points) == 19
 
 
-@pytest.mark.parametrize("w,h", [(40, 44), (MIN_FACE_SIZE - 1, 200), (200, MIN_FACE_SIZE - 1), (10, 10)])
+@pytest.mark.parametrize("w,h", [(30, 34), (MIN_FACE_SIZE - 1, 200), (200, MIN_FACE_SIZE - 1), (10, 10)])
 def test_normalise_refuses_a_box_smaller_than_the_minimum(w, h):
     grey = np.full((300, 300), 100, np.uint8)
     with pytest.raises(StepError) as info:
