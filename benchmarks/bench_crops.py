@@ -57,8 +57,26 @@ def crop(image: np.ndarray, box: Box, margin: float, side: int) -> np.ndarray:
     return cv2.resize(region, (side, side), interpolation=interpolation)
 
 
+def london_faces(limit: int = 0) -> list[tuple[np.ndarray, Box, str]] | None:
+    """frl_london's images (the first `limit` of each class; 0: all) whose face the cascade finds
+    on the whole image: (image, that face's box, "neutral" or "happy"); None without the set."""
+    root = SHARED / "frl_london"
+    if not root.exists():
+        print(f"skipped: {root} not found")
+        return None
+    faces = []
+    for folder, label in (("neutral", "neutral"), ("smiling", "happy")):
+        for path in sorted((root / folder).glob("*.jpg"))[: limit or None]:
+            image = read_image(path)
+            found = detect_faces(equalised_grey(image))
+            if found:
+                faces.append((image, found[0], label))
+    return faces
+
+
 def score(rec: Recognizer, images: list[tuple[np.ndarray, str]]) -> dict:
-    """Recognised share, 7-class and neutral-vs-happy accuracy of the model's stage, median ms."""
+    """Recognised share, 7-class and neutral-vs-happy accuracy of the model's stage, the steps
+    that refused the others, the median face_acquisition ms."""
     key = published_key(rec.emotion_stage)
     done = seven = two = 0
     times, steps = [], {}
@@ -91,22 +109,12 @@ def main() -> int:
         ap.error("--side must be 64 or more, --limit 0 or more, margins in [-0.25, 1]")
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
-    root = SHARED / "frl_london"
-    if not root.exists():
-        print(f"skipped: {root} not found")
+    faces = london_faces(args.limit)
+    if faces is None:
         return 0
-    labelled = [(p, label) for folder, label in (("neutral", "neutral"), ("smiling", "happy"))
-                for p in sorted((root / folder).glob("*.jpg"))[: args.limit or None]]
-    whole, boxes = [], []
-    for path, label in labelled:
-        image = read_image(path)
-        found = detect_faces(equalised_grey(image))
-        if found:
-            whole.append((image, label))
-            boxes.append(found[0])
-    print(f"{len(whole)} of {len(labelled)} London images with a face found on the whole image, cropped to "
-          f"{args.side} px squares")
-    out: dict = {"images": len(whole), "side": args.side, "points": {}}
+    whole = [(image, label) for image, _, label in faces]
+    print(f"{len(faces)} London images with a face found on the whole image, cropped to {args.side} px squares")
+    out: dict = {"images": len(faces), "side": args.side, "points": {}}
     for points in args.points:
         model = default_model_path(points)
         print(f"\n== {model.name}: recognised / 7-class / neutral vs happy (median face_acquisition ms) ==")
@@ -116,7 +124,7 @@ def main() -> int:
         print(f"  {'whole image':14s}{w['recognised']:8.1%}{w['seven_class']:8.1%}{w['neutral_vs_happy']:8.1%}")
         print(f"  {'margin':14s}" + "".join(f"{name:>40s}" for name in SETTINGS))
         for margin in args.margins:
-            crops = [(crop(image, box, margin, args.side), label) for (image, label), box in zip(whole, boxes)]
+            crops = [(crop(image, box, margin, args.side), label) for image, box, label in faces]
             row = {name: score(rec, crops) for name, rec in recs.items()}
             res[f"margin {margin:g}"] = row
             print(f"  {margin:<14g}" + "".join(

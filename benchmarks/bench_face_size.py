@@ -29,14 +29,11 @@ import cv2
 import numpy as np
 
 from emrec import Recognizer, constants
-from emrec.acquisition import DetectorOptions, detect_faces, equalised_grey
+from emrec.acquisition import DetectorOptions
 from emrec.atomic import write_text_atomically
-from emrec.emotion import published_key
-from emrec.errors import StepError
-from emrec.imageio import read_image
 from emrec.recognizer import default_model_path
 
-from bench_accuracy import SHARED  # noqa: E402  (this folder, the script's own)
+from bench_crops import london_faces, score  # noqa: E402  (this folder, the script's own)
 
 FRAME = (480, 640)
 BACKGROUND = 120
@@ -56,24 +53,6 @@ def placed(image: np.ndarray, box, side: int) -> np.ndarray:
     return frame
 
 
-def score(rec: Recognizer, images: list[tuple[np.ndarray, str]]) -> dict:
-    key = published_key(rec.emotion_stage)
-    done = seven = two = 0
-    steps: dict[str, int] = {}
-    for image, label in images:
-        try:
-            r = rec.recognize(image, max_faces=1)
-        except StepError as exc:
-            steps[exc.step] = steps.get(exc.step, 0) + 1
-            continue
-        done += 1
-        seven += r.emotion == label
-        s = r.scores[key]["emotion"]
-        two += (s["happy"] > s["neutral"]) == (label == "happy")
-    n = len(images)
-    return {"recognised": done / n, "seven_class": seven / n, "neutral_vs_happy": two / n, "failed_steps": steps}
-
-
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sides", type=int, nargs="+", default=[32, 40, 48, 56, 64, 80, 96, 128],
@@ -86,17 +65,9 @@ def main() -> int:
         ap.error("--limit must be 0 or more, the sides 24-400 px")
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
-    root = SHARED / "frl_london"
-    if not root.exists():
-        print(f"skipped: {root} not found")
+    faces = london_faces(args.limit)
+    if faces is None:
         return 0
-    faces = []
-    for folder, label in (("neutral", "neutral"), ("smiling", "happy")):
-        for path in sorted((root / folder).glob("*.jpg"))[: args.limit or None]:
-            image = read_image(path)
-            found = detect_faces(equalised_grey(image))
-            if found:
-                faces.append((image, found[0], label))
     limit = constants.MIN_FACE_SIZE
     print(f"{len(faces)} London faces placed in a {FRAME[1]}x{FRAME[0]} frame; the normalisation's smallest face "
           f"(constants.MIN_FACE_SIZE) {limit} px")
