@@ -55,7 +55,7 @@ def taiwanese() -> Path:
 #: largest first. The third face's box is under MIN_FACE_SIZE: found with a small
 #: DetectorOptions.min_face_fraction, refused by the normalisation.
 PASTED_FACES = (("london_001_neutral.jpg", 1.0, (0, 0)), ("london_002_happy.jpg", 0.6, (600, 120)),
-                ("london_003_happy.jpg", 0.2, (975, 200)))
+                ("london_003_happy.jpg", 0.17, (975, 200)))
 
 
 def _paste_faces(n: int = 2, tilt: float = 0.0, width: int | None = None) -> tuple[np.ndarray, list[tuple[int, int, int, int]]]:

@@ -324,7 +324,7 @@ def test_the_closest_face_failing_still_raises(tmp_path):
     """The thesis's one face: when the closest face can't be recognised, the image fails, even
     where a smaller face could be (here the closest is the only one the normalisation refuses:
     SMALL_FACES is not needed, the image is small)."""
-    img = cv2.resize(read_image(FIXTURES / "london_001_neutral.jpg"), (110, 110), interpolation=cv2.INTER_AREA)
+    img = cv2.resize(read_image(FIXTURES / "london_001_neutral.jpg"), (80, 80), interpolation=cv2.INTER_AREA)
     path = tmp_path / "small.png"
     assert cv2.imwrite(str(path), img)
     with pytest.raises(StepError) as info:
