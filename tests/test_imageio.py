@@ -448,7 +448,7 @@ def test_face_of_30_px_reaches_the_normalisation_error(tmp_path, recognizer):
     assert f"at least {MIN_FACE_SIZE} px" in info.value.reason
 
 
-def test_the_face_of_a_person_a_few_metres_from_a_vga_camera_is_recognised(tmp_path):
+def test_the_face_of_a_person_a_few_metres_from_a_vga_camera_is_recognised():
     """~56 px in a 480 px high frame (3 m from a 60-degree VGA camera): found with --min-face
     0.1 and normalised (refused as too small while the limit was 64 px; bench_face_size.py)."""
     from emrec import DetectorOptions, Recognizer
