@@ -47,14 +47,18 @@ from bench_accuracy import SHARED  # noqa: E402  (this folder, the script's own)
 SETTINGS = {"no border": DetectorOptions(crop_border=0.0), "bordered search (default)": DetectorOptions()}
 
 
-def crop(image: np.ndarray, box: Box, margin: float, side: int) -> np.ndarray:
-    """The square crop of `margin` around the face's box (module docstring), `side` pixels."""
+def crop(image: np.ndarray, box: Box, margin: float, side: int = 256) -> tuple[np.ndarray, Box]:
+    """The square crop of `margin` around the face's box (module docstring), `side` pixels, and
+    the box in the crop's pixels (where the face of the whole image lies in it)."""
     half = box.w * (0.5 + margin)
     cx, cy = box.x + box.w / 2, box.y + 0.6 * box.h
     square = Box(int(round(cx - half)), int(round(cy - half)), int(round(2 * half)), int(round(2 * half)))
     region = crop_padded(image, square)
     interpolation = cv2.INTER_AREA if region.shape[0] > side else cv2.INTER_LINEAR
-    return cv2.resize(region, (side, side), interpolation=interpolation)
+    s = side / square.w
+    inside = Box(int(round((box.x - square.x) * s)), int(round((box.y - square.y) * s)), int(round(box.w * s)),
+                 int(round(box.h * s)))
+    return cv2.resize(region, (side, side), interpolation=interpolation), inside
 
 
 def london_faces(limit: int = 0) -> list[tuple[np.ndarray, Box, str]] | None:
@@ -124,7 +128,7 @@ def main() -> int:
         print(f"  {'whole image':14s}{w['recognised']:8.1%}{w['seven_class']:8.1%}{w['neutral_vs_happy']:8.1%}")
         print(f"  {'margin':14s}" + "".join(f"{name:>40s}" for name in SETTINGS))
         for margin in args.margins:
-            crops = [(crop(image, box, margin, args.side), label) for image, box, label in faces]
+            crops = [(crop(image, box, margin, args.side)[0], label) for image, box, label in faces]
             row = {name: score(rec, crops) for name, rec in recs.items()}
             res[f"margin {margin:g}"] = row
             print(f"  {margin:<14g}" + "".join(

@@ -372,16 +372,17 @@ def test_shrink_for_detection_in_one_area_step():
     assert iou(fast, thesis) > 0.7
 
 
-def face_crop(image: np.ndarray, box: Box, margin: float, side: int = 256) -> tuple[np.ndarray, Box]:
-    """A face crop as another detector gives one (bench_crops.py's): a square of (1 + 2 margin)
-    box sides about the face, to the chin, shrunk to `side`; with `box` in the crop's pixels."""
-    half = box.w * (0.5 + margin)
-    cx, cy = box.x + box.w / 2, box.y + 0.6 * box.h
-    square = Box(int(round(cx - half)), int(round(cy - half)), int(round(2 * half)), int(round(2 * half)))
-    s = side / square.w
-    crop = cv2.resize(crop_padded(image, square), (side, side), interpolation=cv2.INTER_AREA)
-    return crop, Box(int(round((box.x - square.x) * s)), int(round((box.y - square.y) * s)), int(round(box.w * s)),
-                     int(round(box.h * s)))
+def face_crop(image: np.ndarray, box: Box, margin: float) -> tuple[np.ndarray, Box]:
+    """A face crop as another detector gives one: bench_crops.py's 256 px square of (1 + 2 margin)
+    box sides about the face, and the box in the crop's pixels."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    try:
+        from bench_crops import crop
+    finally:
+        sys.path.pop(0)
+    return crop(image, box, margin)
 
 
 def test_a_face_crop_tighter_than_the_cascades_box_is_found_with_a_border():
