@@ -10,8 +10,9 @@ need_apt=()
 command -v "$PYTHON" >/dev/null || need_apt+=(python3)
 "$PYTHON" -c "import venv, ensurepip" 2>/dev/null || need_apt+=(python3-venv)
 if [ "${1:-}" = "test" ]; then
-  # Browser tests drive Debian's chromium; the ROS 1 tests use Debian's ROS 1 (roscore, rospy).
-  for pkg in chromium python3-rospy python3-roslaunch python3-rostopic python3-std-msgs python3-sensor-msgs; do
+  # Browser tests drive Debian's chromium through Playwright, whose bundled node needs libatomic
+  # (not on a minimal Debian 12); the ROS 1 tests use Debian's ROS 1 (roscore, rospy).
+  for pkg in chromium libatomic1 python3-rospy python3-roslaunch python3-rostopic python3-std-msgs python3-sensor-msgs; do
     dpkg -s "$pkg" >/dev/null 2>&1 || need_apt+=("$pkg")
   done
 fi
