@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -37,6 +37,10 @@ benchmark-crops: setup
 # frl_london's faces at 32-128 px in a 640x480 frame: how small a face is still read (about 4 minutes).
 benchmark-face-size: setup
 	.venv/bin/python benchmarks/bench_face_size.py
+
+# Images without a face, the screen off and on; --check: every taiwanese / frl_london result the same (about 25 minutes).
+benchmark-no-face: setup
+	.venv/bin/python benchmarks/bench_no_face.py --check
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

@@ -66,6 +66,16 @@ class DetectorOptions:
     crop_border : for face crops (detect_faces): where the cascade finds no face, or one of at
         least FACE_CROP_SHARE of the image's shorter side, it searches again on the image with a
         border of this share of the shorter side, its edge pixels replicated. 0: never (thesis()).
+    screen : with the fallback on, where the cascade's first search of an image finds no face,
+        the fallback detector looks at it at once (Glance), and where it sees no face either the
+        search ends there: no finer retry, bordered or rotated search (each a cascade run on a
+        larger or another image: an image without a face took 10-40 times a face's time, and
+        found false faces in textures). The fallback then takes its faces from that look. The
+        look is trusted only where the faces searched are SCREEN_MIN_FACE px or more (the default
+        smallest face of a photo from a 400 px shorter side on). On 4,496 images made from
+        taiwanese and frl_london (whole, rotated, cropped, placed small, masked) every result is
+        the same with and without it (benchmarks/bench_no_face.py --check). Without the fallback (thesis())
+        there is no screen: the cascade alone searches.
     """
 
     scale_factor: float = 1.2
@@ -76,6 +86,7 @@ class DetectorOptions:
     fallback: bool = True
     both_detectors: bool = False
     crop_border: float = 0.25
+    screen: bool = True
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
@@ -92,7 +103,13 @@ class DetectorOptions:
         The default options find the same faces (on taiwanese and London images: 8 misses in
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
-        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False, crop_border=0.0)
+        return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False, crop_border=0.0,
+                   screen=False)
+
+    @property
+    def screens(self) -> bool:
+        """The fallback detector screens the images where the cascade's first search finds no face."""
+        return self.screen and self.fallback
 
 
 def check_min_face(fraction: float) -> float:
@@ -313,7 +330,69 @@ FACE_CROP_GROWTH = 1.2
 BORDERED_WINDOWS = 0.7
 
 
-def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
+#: The screen (DetectorOptions.screen) trusts the fallback detector's look only where every face
+#: searched is at least this many pixels and at least SCREEN_SHARE of the square it is looked for
+#: in: frl_london faces placed in a 640x480 frame score under the network's threshold where smaller
+#: (40-64 px faces: 1-36 of 204; 80 px faces at 0.17 of the square: 10; 96 px faces at 0.2: none,
+#: the lowest 0.61). So the default smallest face (0.2 of the shorter side) is screened from a
+#: 400 px shorter side on; a thumbnail, or faces searched further away, are searched in full.
+SCREEN_MIN_FACE = 80
+SCREEN_SHARE = 0.2
+
+
+class Glance:
+    """The fallback detector's look at an equalised grey image (emrec.blazeface.look at the
+    smallest face searched), taken where first asked for and kept: it gives the fallback's faces
+    and screens the cascade's further searches (DetectorOptions.screen, sees_no_face)."""
+
+    def __init__(self, grey: np.ndarray, options: DetectorOptions):
+        self.grey, self.min_side, self.crop_border = grey, smallest_face_px(grey, options), options.crop_border
+        self._look = self._detections = self._sees_none = None
+
+    @property
+    def look(self):
+        """BlazeFace's outputs on the image's windows for the smallest face (emrec.blazeface.Look)."""
+        if self._look is None:
+            from . import blazeface  # imported here: LiteRT is loaded only where BlazeFace runs
+
+            self._look = blazeface.look(self.grey, self.min_side)
+        return self._look
+
+    @property
+    def detections(self) -> list:
+        """The fallback's detections (emrec.blazeface.Detection), most confident first."""
+        if self._detections is None:
+            from . import blazeface
+
+            self._detections = blazeface.detect(self.grey, self.min_side, self.look)
+        return self._detections
+
+    def sees_no_face(self) -> bool:
+        """True where the look can be trusted (SCREEN_MIN_FACE) and no anchor of the network
+        scores over its threshold (MIN_SCORE, the fallback's), in squares holding the smallest
+        face at SCREEN_SHARE or more, nor, where the bordered search is on, on the whole image
+        with a mid-grey border (one run): on a tight face crop the network scores the face under
+        the threshold (frl_london cropped a tenth inside the cascade's box: 0.37-0.50 for 18 of
+        204), with the border 0.76 or more (at 256 and 512 px)."""
+        if self._sees_none is None:
+            from . import blazeface
+
+            # windows() holds a face of its min_side at SMALLEST_SHARE of a square: asked for a
+            # smaller one, it holds this one at SCREEN_SHARE (the fallback's own where they agree).
+            wanted = self.min_side * blazeface.SMALLEST_SHARE / SCREEN_SHARE
+            h, w = self.grey.shape[:2]
+            same = blazeface.windows(h, w, wanted) == blazeface.windows(h, w, self.min_side)
+            looks = [lambda: self.look if same else blazeface.look(self.grey, wanted)]
+            if self.crop_border:
+                k = int(round(self.crop_border * min(h, w)))
+                looks.append(lambda: blazeface.look(cv2.copyMakeBorder(self.grey, k, k, k, k, cv2.BORDER_CONSTANT, value=128)))
+            self._sees_none = self.min_side >= SCREEN_MIN_FACE and all(
+                seen().best_score <= blazeface.MIN_SCORE for seen in looks)
+        return self._sees_none
+
+
+def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
+                 glance: Glance | None = None) -> list[Box]:
     """Every face of the Haar cascade in an equalised grey image, input pixels, largest first.
 
     A face crop (an image that is little more than a face: another detector's output, a dataset
@@ -326,9 +405,15 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions())
     replicated, as crop_padded fills a box that runs off the image), and its faces, which may run
     off the image, are taken where the first search found none or where its largest face is
     FACE_CROP_GROWTH times the first one's or more (benchmarks/bench_crops.py).
+
+    With options.screens, where the first search finds nothing and the fallback detector's look
+    at the image (glance, made here where not given) sees no face either, nothing more is searched.
     """
     min_side = smallest_face_px(grey, options)
-    faces = _search(grey, options, min_side)
+    screen = (glance or Glance(grey, options)) if options.screens else None
+    faces = _search(grey, options, min_side, screen=screen)
+    if not faces and screen is not None and screen.sees_no_face():
+        return faces
     short = min(grey.shape[:2])
     if options.crop_border and (not faces or faces[0].w >= FACE_CROP_SHARE * short):
         k = int(round(options.crop_border * short))
@@ -344,55 +429,60 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions())
     return faces
 
 
-def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least: int = 0) -> list[Box]:
+def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least: int = 0,
+            screen: Glance | None = None) -> list[Box]:
     """The cascade's faces of at least min_side pixels, on the image shrunk so that such a face is
-    options.detection_min_px (then at finer steps on a larger copy where options.retry and none);
-    at_least: on the same shrunk image, only the windows of at least so many pixels."""
+    options.detection_min_px (then at finer steps on a larger copy where options.retry and none,
+    unless the screen's look sees no face); at_least: on the same shrunk image, only the windows
+    of at least so many pixels."""
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
         scale = options.detection_min_px / min_side
     boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors,
                          max(24, int(round(max(min_side, at_least) * scale))))
-    if not boxes and options.retry and scale < 1.0:
+    if not boxes and options.retry and scale < 1.0 and (screen is None or not screen.sees_no_face()):
         scale = min(1.0, 2 * scale)
         boxes = _run_cascade(grey, scale, 1.1, options.min_neighbors, max(24, int(round(min_side * scale))))
     return sorted(boxes, key=lambda b: b.area, reverse=True)
 
 
-def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions()) -> list[Box]:
+def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
+                   glance: Glance | None = None) -> list[Box]:
     """BlazeFace's faces as the Haar cascade's boxes (emrec.blazeface), input pixels, largest
-    first; none smaller than the cascade would have searched (options.min_face_fraction)."""
-    from . import blazeface  # imported here: LiteRT is loaded only where the fallback runs
-
-    min_side = smallest_face_px(grey, options)
-    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in blazeface.detect(grey, min_side))]
-    return sorted((b for b in boxes if b.w >= min_side), key=lambda b: b.area, reverse=True)
+    first; none smaller than the cascade would have searched (options.min_face_fraction).
+    glance : the look at this image already taken, if any."""
+    glance = glance or Glance(grey, options)
+    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in glance.detections)]
+    return sorted((b for b in boxes if b.w >= glance.min_side), key=lambda b: b.area, reverse=True)
 
 
 #: find_faces's searches: the cascade then the fallback where DetectorOptions.fallback is on, or one of them.
 SEARCHES = ("both", "cascade", "fallback")
 
 
-def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
-               search: str = "both") -> tuple[list[Box], tuple[str, ...]]:
+def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), search: str = "both",
+               glance: Glance | None = None) -> tuple[list[Box], tuple[str, ...]]:
     """The faces of an equalised grey image, largest first, and the detector of each ("haar" or
     "blazeface", Face.detectors). search "both": the cascade, then where it finds none and
     options.fallback is on, the fallback; "cascade": no fallback where the cascade finds none
     (the Recognizer's rotated search tries the cascade at every tilt before the fallback);
     "fallback": the fallback alone. With options.both_detectors, where the cascade finds faces
-    the fallback's others are added (the faces whose boxes overlap none of the cascade's)."""
+    the fallback's others are added (the faces whose boxes overlap none of the cascade's).
+    glance : the fallback detector's look at this image (Glance), where one is kept across searches
+    (the Recognizer's); made here where needed otherwise."""
     if search not in SEARCHES:
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, not {search!r}")
+    glance = glance or Glance(grey, options)  # no network run until something looks
     if search != "fallback":
-        faces = detect_faces(grey, options)
+        faces = detect_faces(grey, options, glance)
         if faces and options.both_detectors:
-            others = [b for b in fallback_faces(grey, options) if not any(_overlap(b, f) for f in faces)]
+            others = [b for b in fallback_faces(grey, options, glance) if not any(_overlap(b, f) for f in faces)]
             found = sorted([(f, "haar") for f in faces] + [(b, "blazeface") for b in others],
                            key=lambda fd: fd[0].area, reverse=True)
             return [f for f, _ in found], tuple(d for _, d in found)
         if faces or search == "cascade" or not options.fallback:
             return faces, ("haar",) * len(faces)
-    faces = fallback_faces(grey, options)
+    faces = fallback_faces(grey, options, glance)
     return faces, ("blazeface",) * len(faces)
 
 
@@ -469,6 +559,7 @@ def acquire_face(
     detected: tuple[Box, ...] | None = None,
     found_by: str = "given",
     search: str = "both",
+    glance: Glance | None = None,
 ) -> Face:
     """Detect the closest face and normalise it: the whole of section 5.2.1 but the regions.
 
@@ -480,6 +571,8 @@ def acquire_face(
     detected : Face.detected where known already (a second pass keeps the first pass's).
     found_by : the detector of a given box (Face.detectors; a second pass keeps the first pass's).
     search : which detectors look for the face (find_faces).
+    glance : the fallback detector's look at the upright input's equalised grey (Glance), kept
+        across searches of it; not for a rotated search, whose frame is another image.
 
     The 270x300 face (Face.grey) and, where turned, the frame are made on first use; a face too
     small for the normalisation raises here all the same.
@@ -514,7 +607,9 @@ def acquire_face(
             grey = cv2.warpAffine(grey, to_frame, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
         frame_to_input = cv2.invertAffineTransform(to_frame)
     if box is None:
-        faces, detectors = find_faces(grey, options, search)
+        if rotation and glance is not None:
+            raise ValueError("a glance is of the upright input: a rotated search takes its own")
+        faces, detectors = find_faces(grey, options, search, glance)
         box = closest_face(faces)
     else:
         faces, detectors = [box], (found_by,)

@@ -115,6 +115,10 @@ def network_input(grey: np.ndarray) -> tuple[np.ndarray, float, tuple[float, flo
     return np.repeat(x[:, :, None], 3, axis=2)[None], float(side), (float(left), float(top))
 
 
+def _probabilities(raw_scores: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + np.exp(-np.clip(raw_scores, -80.0, 80.0)))  # MediaPipe clips at 100; 80 fits float32
+
+
 def _iou(box: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     top_left = np.maximum(box[:2], boxes[:, :2])
     bottom_right = np.minimum(box[2:], boxes[:, 2:])
@@ -127,7 +131,7 @@ def decode(raw_boxes: np.ndarray, raw_scores: np.ndarray) -> list[tuple[np.ndarr
     """The network's outputs, (896, 16) and (896,), as detections in [0, 1] of its input: (corners
     (4,) x0 y0 x1 y1, keypoints (6, 2), score), the overlapping ones merged by their scores'
     weights (MediaPipe's weighted non-maximum suppression), best first."""
-    scores = 1.0 / (1.0 + np.exp(-np.clip(raw_scores, -80.0, 80.0)))  # MediaPipe clips at 100; 80 fits float32
+    scores = _probabilities(raw_scores)
     keep = np.flatnonzero(scores > MIN_SCORE)
     if not len(keep):
         return []
@@ -178,29 +182,49 @@ def windows(height: int, width: int, min_side: float | None = None) -> list[tupl
     return found
 
 
-def _detect_square(grey: np.ndarray) -> list[Detection]:
-    x, side, (left, top) = network_input(grey)
+@dataclass(frozen=True)
+class Look:
+    """The network's outputs on each square of an image that detect searches (windows): per
+    square, (x, y, side) in the image, the side and (left, top) padding of its letterboxed
+    input, and the raw boxes (896, 16) and scores (896,)."""
+
+    squares: tuple[tuple[tuple[int, int, int], float, tuple[float, float], np.ndarray, np.ndarray], ...]
+
+    @property
+    def best_score(self) -> float:
+        """The highest score of any anchor in any square, a probability (0: no square)."""
+        return max((float(_probabilities(raw.max())) for *_, raw in self.squares), default=0.0)
+
+
+def look(grey: np.ndarray, min_side: float | None = None) -> Look:
+    """The network run once on each of the image's windows (min_side as detect's)."""
     interpreter, x_index, boxes_index, scores_index = _interpreter()
-    interpreter.set_tensor(x_index, x)
-    interpreter.invoke()
-    found = decode(interpreter.get_tensor(boxes_index)[0], interpreter.get_tensor(scores_index)[0, :, 0])
-    offset = np.array([left, top])
-    return [Detection(corners=c.reshape(2, 2) * side - offset, keypoints=k * side - offset, score=s)
-            for c, k, s in found]
+    squares = []
+    for x, y, side in windows(*grey.shape[:2], min_side):
+        net_input, padded_side, padding = network_input(grey[y:y + side, x:x + side])
+        interpreter.set_tensor(x_index, net_input)
+        interpreter.invoke()
+        squares.append(((x, y, side), padded_side, padding, interpreter.get_tensor(boxes_index)[0],
+                        interpreter.get_tensor(scores_index)[0, :, 0]))
+    return Look(tuple(squares))
 
 
-def detect(grey: np.ndarray, min_side: float | None = None) -> list[Detection]:
+def detect(grey: np.ndarray, min_side: float | None = None, seen: Look | None = None) -> list[Detection]:
     """Every face BlazeFace finds in a grey image, input pixels, most confident first.
 
     min_side : the smallest face searched, pixels (the Haar box's side): the image's windows
         (one network run each); None or a face large enough for the whole image: one run.
         Where the windows overlap, a face found twice keeps its most confident detection.
+    seen : the look at this image with this min_side already taken, if any.
     """
     h, w = grey.shape[:2]
     found: list[Detection] = []
-    for x, y, side in windows(h, w, min_side):
+    for (x, y, side), padded_side, (left, top), raw_boxes, raw_scores in (seen or look(grey, min_side)).squares:
+        padding = np.array([left, top])
+        square = [Detection(corners=c.reshape(2, 2) * padded_side - padding, keypoints=k * padded_side - padding, score=sc)
+                  for c, k, sc in decode(raw_boxes, raw_scores)]
         if side >= max(h, w):
-            found += _detect_square(grey)
+            found += square
             continue
         # A face cut by a window's edge inside the image is whole in an overlapping window: only
         # detections wholly inside are kept (a half face would be a second, wrong box). At the
@@ -208,7 +232,7 @@ def detect(grey: np.ndarray, min_side: float | None = None) -> list[Detection]:
         low = np.array([-np.inf if x == 0 else x, -np.inf if y == 0 else y])
         high = np.array([np.inf if x + side == w else x + side, np.inf if y + side == h else y + side])
         offset = np.array([x, y], float)
-        for d in _detect_square(grey[y:y + side, x:x + side]):
+        for d in square:
             corners = d.corners + offset
             if (corners[0] >= low).all() and (corners[1] <= high).all():
                 found.append(Detection(corners, d.keypoints + offset, d.score))

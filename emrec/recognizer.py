@@ -18,7 +18,7 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import expression_cnn, facs
-from .acquisition import Box, DetectorOptions, Face, acquire_face, extend_to_chin, input_greys
+from .acquisition import Box, DetectorOptions, Face, Glance, acquire_face, extend_to_chin, input_greys
 from .classifier import TrainedSVM, train_svm
 from .constants import FIXED_PARAMETERS
 from .contours import ContourResult, EdgeOptions, detect_contours
@@ -397,27 +397,38 @@ class Recognizer:
         # contours place badly (bench_rotation: at 25 degrees the fallback first found 83% of
         # the faces with a point error of 0.24, the rotated cascade 92% with 0.12).
         search = "cascade" if self.align and self.detector.fallback else "both"
+        glance = Glance(greys[1], self.detector)  # the fallback's look at the upright input, where one is taken
         try:
-            return self._locate(img, timings, greys=greys, search=search)
+            return self._locate(img, timings, greys=greys, search=search, glance=glance)
         except StepError as exc:
             if not self.align or exc.step != STEP_FACE_DETECTION:
                 raise
+            # The fallback detector sees faces at any tilt (frl_london and taiwanese faces turned
+            # by up to 90 degrees: all at a score of 0.59 or more, its threshold 0.5): where its
+            # look at the upright input found none, no tilt is searched (DetectorOptions.screen);
+            # where it saw one, every tilt is searched as without the screen.
+            if self.detector.screens and glance.sees_no_face():
+                raise
+            unscreened = replace(self.detector, screen=False)
             for rotation in SEARCH_ROTATIONS:
                 try:
-                    return self._locate(img, timings, rotation=rotation, greys=greys, search=search)
+                    return self._locate(img, timings, rotation=rotation, greys=greys, search=search, detector=unscreened)
                 except StepError as again:
                     if again.step != STEP_FACE_DETECTION:
                         raise
             if search == "both":
                 raise
-            return self._locate(img, timings, greys=greys, search="fallback")
+            return self._locate(img, timings, greys=greys, search="fallback", glance=glance)
 
     def _locate(self, img: np.ndarray, timings: dict, rotation: float = 0.0,
-                greys: tuple[np.ndarray, np.ndarray] | None = None, search: str = "both"):
-        """Face acquisition, then _features: (face, contours, points, landmarks or None, the detection's Face)."""
+                greys: tuple[np.ndarray, np.ndarray] | None = None, search: str = "both",
+                glance: Glance | None = None, detector: DetectorOptions | None = None):
+        """Face acquisition (with `detector`, default the Recognizer's), then _features: (face,
+        contours, points, landmarks or None, the detection's Face)."""
         t = time.perf_counter()
         try:
-            detection = acquire_face(img, self.detector, rotation=rotation, greys=greys, search=search)
+            detection = acquire_face(img, detector or self.detector, rotation=rotation, greys=greys, search=search,
+                                     glance=glance)
         finally:  # a rotation of the search that finds no face is acquisition time too
             timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
         return (*self._features(img, detection, timings), detection)

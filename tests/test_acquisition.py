@@ -4,6 +4,7 @@ detection, the closest face (Algorithm 2, compared by area), the chin extension 
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -13,15 +14,18 @@ import pytest
 import emrec
 from emrec import Recognizer
 from emrec.acquisition import (
+    SCREEN_MIN_FACE,
     Box,
     DetectorOptions,
     Face,
+    Glance,
     acquire_face,
     closest_face,
     crop_padded,
     detect_faces,
     equalised_grey,
     extend_to_chin,
+    find_faces,
     normalise,
     shrunk_for_detection,
 )
@@ -309,6 +313,56 @@ def test_a_face_the_shrunk_search_misses_is_found_by_the_retry():
     face = acquire_face(img, DetectorOptions())
     assert 0.25 * 600 < face.box.w < 0.6 * 600
     assert 150 < face.box.x + face.box.w / 2 < 450
+
+
+def test_the_screen_lets_the_retry_find_a_face_the_fallback_sees():
+    """frl_london 005 again: the first search finds nothing, the fallback detector's look sees the
+    face, so the cascade's retry runs and finds it, the same box as without the screen."""
+    grey = equalised_grey(read_image(Path(__file__).parent / "fixtures_detection" / "london_005_neutral.jpg"))
+    glance = Glance(grey, DetectorOptions())
+    screened = find_faces(grey, DetectorOptions(), glance=glance)
+    assert len(glance.detections) == 1  # it looked, and saw the face
+    assert screened == find_faces(grey, DetectorOptions(screen=False))
+    assert screened[1] == ("haar",)  # the cascade's retry's box, not the fallback's
+
+
+NO_FACE = Path(__file__).parent / "fixtures_no_face"
+
+
+@pytest.mark.parametrize("name", ["brick", "grass", "gravel", "hubble", "rocket"])
+def test_on_an_image_without_a_face_the_screen_ends_the_search(name):
+    """scikit-image's sample photos of 512-640 px (textures, a deep field, a launch): the first
+    search finds no face and the fallback detector's look sees none, so the search ends."""
+    grey = equalised_grey(read_image(NO_FACE / f"{name}.jpg"))
+    glance = Glance(grey, DetectorOptions())
+    assert find_faces(grey, DetectorOptions(), glance=glance) == ([], ())
+    assert glance.sees_no_face() and glance.detections == []
+    with pytest.raises(StepError, match="no face") as err:
+        Recognizer().recognize(NO_FACE / f"{name}.jpg")
+    assert err.value.step == STEP_FACE_DETECTION
+
+
+def test_the_screen_does_not_trust_the_look_for_small_faces():
+    """A 400x300 photo: the smallest face searched is 60 px, under SCREEN_MIN_FACE, where the
+    fallback detector misses faces; the cascade searches in full, as without the screen."""
+    grey = equalised_grey(read_image(NO_FACE / "clock.jpg"))
+    glance = Glance(grey, DetectorOptions())
+    assert glance.min_side < SCREEN_MIN_FACE and not glance.sees_no_face()
+    assert find_faces(grey, DetectorOptions(), glance=glance) == find_faces(grey, DetectorOptions(screen=False))
+
+
+def test_the_screen_drops_the_false_faces_of_the_later_searches():
+    """Enlarged twice and searched down to 0.1 of the shorter side: without the screen the
+    cascade's retry finds a "face" in grass and the default recogniser's rotated search one in
+    a rocket launch, then answered with an emotion; the fallback detector sees no face in
+    either, and with the screen they have none."""
+    options = DetectorOptions(min_face_fraction=0.1)
+    grass, rocket = (cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
+    assert detect_faces(equalised_grey(grass), replace(options, screen=False))
+    assert not detect_faces(equalised_grey(grass), options)
+    assert Recognizer(detector=replace(options, screen=False)).recognize(rocket).face["rotation"] != 0.0
+    with pytest.raises(StepError, match="no face"):
+        Recognizer(detector=options).recognize(rocket)
 
 
 def test_a_turned_face_is_the_square_warp_normalised_made_when_first_used():

@@ -158,3 +158,21 @@ def test_bench_face_size_reads_faces_over_the_limit_and_refuses_the_ones_under_i
     rows = res["points"]["landmarks"]
     assert rows["64"]["recognised"] == 1.0 and rows["64"]["failed_steps"] == {}
     assert rows["30"]["recognised"] < 0.5 and rows["30"]["failed_steps"].get("normalisation", 0) >= 3
+
+
+@needs_london
+def test_bench_no_face_times_both_settings_and_loses_no_face(tmp_path):
+    res = _run_json(tmp_path, "bench_no_face", "--repeats", "1", "--check", "--limit", "1")
+    for points in ("landmarks", "contour"):
+        speed = res["speed"][points]
+        # bench_core's image has a face, found either way; the screened photos have none (a cat
+        # and smaller photos, which are searched in full, may get a false face).
+        assert speed["face_found"]["face (bench_core's 1024x681)"]
+        assert not any(speed["face_found"][name] for name in ("brick", "grass", "gravel", "hubble", "rocket"))
+        assert all(set(ms) == {"screen off", "screen on"} and min(ms.values()) > 0 for ms in speed["ms"].values())
+    check = res["check"]
+    assert list(check) == ["whole images", "rotated 25", "rotated 45", "rotated 60", "crop -0.1, 256 px",
+                           "crop -0.05, 256 px", "crop 0, 256 px", "crop -0.1, 512 px", "crop -0.05, 512 px",
+                           "crop 0, 512 px", "32 px face, 0.05", "40 px face, 0.05", "56 px face, 0.05",
+                           "96 px face, 0.2", "128 px face, 0.2", "masked"]
+    assert all(row["images"] >= 2 and row["landmarks"]["differ"] == row["contour"]["differ"] == 0 for row in check.values())

@@ -12,7 +12,16 @@ import numpy as np
 import pytest
 
 from emrec import EMOTIONS, Recognizer, blazeface
-from emrec.acquisition import Box, DetectorOptions, acquire_face, detect_faces, equalised_grey, fallback_faces
+from emrec.acquisition import (
+    Box,
+    DetectorOptions,
+    Glance,
+    acquire_face,
+    detect_faces,
+    equalised_grey,
+    fallback_faces,
+    find_faces,
+)
 from emrec.errors import STEP_FACE_DETECTION, StepError
 from emrec.imageio import read_image
 from emrec.landmarks import detect_landmarks
@@ -128,6 +137,22 @@ def test_the_command_line_says_the_fallback_found_the_face(masked_face, tmp_path
 
 def test_the_thesis_detection_has_no_fallback():
     assert DetectorOptions().fallback and not DetectorOptions.thesis().fallback
+    # Nor the screen, which is the fallback's look (DetectorOptions.screens).
+    assert DetectorOptions().screens and not DetectorOptions.thesis().screens
+    assert not DetectorOptions(fallback=False).screens
+
+
+def test_the_fallback_takes_its_faces_from_the_screens_look(masked_face):
+    """The masked face: the cascade's first search finds nothing, the screen's look sees the
+    face, the cascade's further searches find nothing either, and the fallback's faces are those
+    of the same look (one network run an image), as a fallback with no look taken finds them."""
+    grey = equalised_grey(masked_face)
+    glance = Glance(grey, DetectorOptions())
+    faces, detectors = find_faces(grey, DetectorOptions(), glance=glance)
+    assert detectors == ("blazeface",) and faces == fallback_faces(grey)
+    assert faces == [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in glance.detections)]
+    with pytest.raises(ValueError, match="upright"):  # a turned frame is another image
+        acquire_face(masked_face, rotation=10.0, glance=glance)
 
 
 def test_the_fallback_keeps_the_smallest_face_searched(masked_face):
