@@ -1,6 +1,6 @@
 """Images without a face: how long the search takes to say so, with and without the screen.
 
-    .venv/bin/python benchmarks/bench_no_face.py [--repeats 5] [--check] [--limit N] [--json out.json]
+    .venv/bin/python benchmarks/bench_no_face.py [--repeats 5] [--min-face 0.2] [--check] [--limit N] [--json out.json]
 
 A robot's camera shows nobody most of the time, and a folder of photos has some without a face.
 Where the Haar cascade's first search finds no face, the search went on: the cascade's finer
@@ -13,7 +13,9 @@ nothing, and where it sees no face the search ends there.
 Speed: the nine images of tests/fixtures_no_face (scikit-image's sample images: textures,
 objects, a cat, a launch; CC0 and public domain) and bench_core's 1024x681 face image, with each
 backend's shipped model, the screen off and on taking turns image by image, median ms per image
-over --repeats runs and their ratio.
+over --repeats runs and their ratio; --min-face the smallest face searched (0.1: these photos'
+smallest faces are under the 80 px from which the screen trusts the fallback, and every photo is
+searched in full either way).
 
 Faces lost (--check): every taiwanese and frl_london image whole; the frl_london ones also
 rotated by 25, 45 and 60 degrees (the sign alternating by image), cropped at margins -0.1, -0.05
@@ -90,25 +92,27 @@ def timed(recs: dict[str, Recognizer], images: dict[str, np.ndarray], repeats: i
     return {name: {s: statistics.median(v) for s, v in per.items()} for name, per in runs.items()}
 
 
-def speed(repeats: int) -> dict:
+def speed(repeats: int, min_face: float) -> dict:
     images = {p.stem: read_image(p) for p in sorted(NO_FACE.glob("*.jpg"))}
     with tempfile.TemporaryDirectory() as folder:
         images["face (bench_core's 1024x681)"] = read_image(rafd_sized_image(Path(folder)))
     out = {}
     for points in POINTS:
-        recs = pair(points)
+        recs = pair(points, DetectorOptions(min_face_fraction=min_face))
         ms = timed(recs, images, repeats)
         found = {name: not isinstance(answer(recs["screen on"], image), str) for name, image in images.items()}
-        print(f"\n== {default_model_path(points).name}: ms per image, median of {repeats} ==")
+        print(f"\n== {default_model_path(points).name}, smallest face {min_face:g}: ms per image, median of {repeats} ==")
         print(f"  {'image':32s}{'shape':>12s}{'screen off':>12s}{'screen on':>12s}{'ratio':>8s}  face found")
         for name, image in images.items():
             off, on = ms[name]["screen off"], ms[name]["screen on"]
             print(f"  {name:32s}{'x'.join(map(str, image.shape[1::-1])):>12s}{off:12.1f}{on:12.1f}{on / off:8.3f}  {found[name]}")
+        out[points] = {"ms": ms, "face_found": found}
         faceless = [n for n in images if not found[n]]
-        off = statistics.median(ms[n]["screen off"] for n in faceless)
-        on = statistics.median(ms[n]["screen on"] for n in faceless)
-        print(f"  median of the {len(faceless)} images without a face found: {off:.1f} -> {on:.1f} ms (ratio {on / off:.3f})")
-        out[points] = {"ms": ms, "face_found": found, "faceless_median_ms": {"screen off": off, "screen on": on}}
+        if faceless:
+            off = statistics.median(ms[n]["screen off"] for n in faceless)
+            on = statistics.median(ms[n]["screen on"] for n in faceless)
+            print(f"  median of the {len(faceless)} images without a face found: {off:.1f} -> {on:.1f} ms (ratio {on / off:.3f})")
+            out[points]["faceless_median_ms"] = {"screen off": off, "screen on": on}
     return out
 
 
@@ -167,15 +171,16 @@ def check(limit: int) -> dict:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--repeats", type=int, default=5, help="timed runs of each image and setting")
+    ap.add_argument("--min-face", type=float, default=0.2, help="smallest face searched, share of the shorter side")
     ap.add_argument("--check", action="store_true", help="also compare every result with the screen off and on")
     ap.add_argument("--limit", type=int, default=0, help="with --check: the first N images of each set (0: all)")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
-    if args.repeats < 1 or args.limit < 0:
-        ap.error("--repeats must be 1 or more, --limit 0 or more")
+    if args.repeats < 1 or args.limit < 0 or not 0 < args.min_face <= 1:
+        ap.error("--repeats must be 1 or more, --limit 0 or more, --min-face in (0, 1]")
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
-    out = {"speed": speed(args.repeats)}
+    out = {"speed": speed(args.repeats, args.min_face)}
     if args.check:
         out["check"] = check(args.limit)
     if args.json:
