@@ -16,6 +16,11 @@ detection is turned into the box the cascade would give, from its eye and mouth 
 (haar_box). Even so, as the detector of every image (~5 ms faster than the cascade) it cost the
 single stage 0.8 points on taiwanese and frl_london's neutral vs happy 89.2% -> 86.8%
 (docs/accuracy.md, sixteenth session): so it is the fallback, not the detector.
+
+Its look at an image (look: the network's outputs on each window) also screens the images where
+the cascade's first search finds nothing: where it sees no face, the cascade's further searches
+are skipped (emrec.acquisition.Glance, DetectorOptions.screen), and the fallback's detections
+are decoded from the same look (detect's `seen`).
 """
 
 from __future__ import annotations
