@@ -156,9 +156,12 @@ def check_sets(limit: int):
 def check(limit: int) -> dict:
     out = {}
     print("\n== faces lost: images whose result differs with the screen on (of the images, both models) ==")
+    made: dict[DetectorOptions, dict] = {}  # the recognisers of each detector, loaded once
     for name, detector, images in check_sets(limit):
         images = list(images)
-        recs = {points: pair(points, detector) for points in POINTS}
+        if detector not in made:
+            made[detector] = {points: pair(points, detector) for points in POINTS}
+        recs = made[detector]
         row = {"images": len(images)}
         for points, (off, on) in ((p, tuple(r.values())) for p, r in recs.items()):
             differ = [key for key, image in images if answer(off, image) != answer(on, image)]

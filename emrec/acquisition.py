@@ -74,8 +74,8 @@ class DetectorOptions:
         look is trusted only where the faces searched are SCREEN_MIN_FACE px or more (the default
         smallest face of a photo from a 400 px shorter side on). On 4,496 images made from
         taiwanese and frl_london (whole, rotated, cropped, placed small, masked) every result is
-        the same with and without it (benchmarks/bench_no_face.py --check). Without the fallback (thesis())
-        there is no screen: the cascade alone searches.
+        the same with and without it (benchmarks/bench_no_face.py --check). Without the
+        fallback (thesis()) there is no screen: the cascade alone searches.
     """
 
     scale_factor: float = 1.2
@@ -375,20 +375,24 @@ class Glance:
         the threshold (frl_london cropped a tenth inside the cascade's box: 0.37-0.50 for 18 of
         204), with the border 0.76 or more (at 256 and 512 px)."""
         if self._sees_none is None:
-            from . import blazeface
-
-            # windows() holds a face of its min_side at SMALLEST_SHARE of a square: asked for a
-            # smaller one, it holds this one at SCREEN_SHARE (the fallback's own where they agree).
-            wanted = self.min_side * blazeface.SMALLEST_SHARE / SCREEN_SHARE
-            h, w = self.grey.shape[:2]
-            same = blazeface.windows(h, w, wanted) == blazeface.windows(h, w, self.min_side)
-            looks = [lambda: self.look if same else blazeface.look(self.grey, wanted)]
-            if self.crop_border:
-                k = int(round(self.crop_border * min(h, w)))
-                looks.append(lambda: blazeface.look(cv2.copyMakeBorder(self.grey, k, k, k, k, cv2.BORDER_CONSTANT, value=128)))
-            self._sees_none = self.min_side >= SCREEN_MIN_FACE and all(
-                seen().best_score <= blazeface.MIN_SCORE for seen in looks)
+            self._sees_none = self.min_side >= SCREEN_MIN_FACE and not self._sees_a_face()
         return self._sees_none
+
+    def _sees_a_face(self) -> bool:
+        from . import blazeface
+
+        # windows() holds a face of its min_side at SMALLEST_SHARE of a square: asked for a
+        # smaller one, it holds this one at SCREEN_SHARE (the fallback's own where they agree).
+        wanted = self.min_side * blazeface.SMALLEST_SHARE / SCREEN_SHARE
+        h, w = self.grey.shape[:2]
+        same = blazeface.windows(h, w, wanted) == blazeface.windows(h, w, self.min_side)
+        if (self.look if same else blazeface.look(self.grey, wanted)).best_score > blazeface.MIN_SCORE:
+            return True
+        if not self.crop_border:
+            return False
+        k = int(round(self.crop_border * min(h, w)))
+        bordered = cv2.copyMakeBorder(self.grey, k, k, k, k, cv2.BORDER_CONSTANT, value=128)
+        return blazeface.look(bordered).best_score > blazeface.MIN_SCORE
 
 
 def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),

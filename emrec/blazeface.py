@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import NamedTuple
 
 import cv2
 import numpy as np
@@ -187,18 +188,28 @@ def windows(height: int, width: int, min_side: float | None = None) -> list[tupl
     return found
 
 
+class Square(NamedTuple):
+    """The network's outputs on one square of an image: the square (x, y, side) in the image,
+    the side and (left, top) padding of its letterboxed input, the raw boxes (896, 16) and
+    scores (896,)."""
+
+    window: tuple[int, int, int]
+    padded_side: float
+    padding: tuple[float, float]
+    raw_boxes: np.ndarray
+    raw_scores: np.ndarray
+
+
 @dataclass(frozen=True)
 class Look:
-    """The network's outputs on each square of an image that detect searches (windows): per
-    square, (x, y, side) in the image, the side and (left, top) padding of its letterboxed
-    input, and the raw boxes (896, 16) and scores (896,)."""
+    """The network's outputs on each square of an image that detect searches (windows)."""
 
-    squares: tuple[tuple[tuple[int, int, int], float, tuple[float, float], np.ndarray, np.ndarray], ...]
+    squares: tuple[Square, ...]
 
     @property
     def best_score(self) -> float:
         """The highest score of any anchor in any square, a probability (0: no square)."""
-        return max((float(_probabilities(raw.max())) for *_, raw in self.squares), default=0.0)
+        return max((float(_probabilities(sq.raw_scores.max())) for sq in self.squares), default=0.0)
 
 
 def look(grey: np.ndarray, min_side: float | None = None) -> Look:
@@ -209,8 +220,8 @@ def look(grey: np.ndarray, min_side: float | None = None) -> Look:
         net_input, padded_side, padding = network_input(grey[y:y + side, x:x + side])
         interpreter.set_tensor(x_index, net_input)
         interpreter.invoke()
-        squares.append(((x, y, side), padded_side, padding, interpreter.get_tensor(boxes_index)[0],
-                        interpreter.get_tensor(scores_index)[0, :, 0]))
+        squares.append(Square((x, y, side), padded_side, padding, interpreter.get_tensor(boxes_index)[0],
+                              interpreter.get_tensor(scores_index)[0, :, 0]))
     return Look(tuple(squares))
 
 
