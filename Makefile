@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -41,6 +41,10 @@ benchmark-face-size: setup
 # Images without a face, the screen off and on; --check: every taiwanese / frl_london result the same (about 25 minutes).
 benchmark-no-face: setup
 	.venv/bin/python benchmarks/bench_no_face.py --check
+
+# How long the command takes to start (docs/bench_startup.txt).
+benchmark-startup: setup
+	.venv/bin/python benchmarks/bench_startup.py
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

@@ -31,10 +31,11 @@ import numpy as np
 from emrec import Recognizer
 from emrec.acquisition import Face
 from emrec.atomic import write_text_atomically
+from emrec.constants import POINT_BACKENDS
 from emrec.errors import StepError
 from emrec.groundtruth import inter_ocular_frl, inter_ocular_ibug, mpeg4_from_frl, mpeg4_from_ibug, normalised_errors, read_pts, read_tem
 from emrec.points import POINT_IDS
-from emrec.recognizer import POINT_BACKENDS, Analysis
+from emrec.recognizer import Analysis
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "datasets"

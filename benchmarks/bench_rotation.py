@@ -40,7 +40,7 @@ from emrec import Recognizer  # noqa: E402
 from emrec.atomic import write_text_atomically  # noqa: E402
 from emrec.errors import StepError  # noqa: E402
 from emrec.groundtruth import rotated  # noqa: E402
-from emrec.recognizer import POINT_BACKENDS  # noqa: E402
+from emrec.constants import POINT_BACKENDS  # noqa: E402
 
 #: 1 degree is the noise floor: it changes the Haar box and the pixels a little, the tilt hardly.
 ANGLES = (0.0, 1.0, 5.0, 10.0, 15.0, 25.0)

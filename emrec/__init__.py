@@ -6,18 +6,46 @@
     >>> result.emotion, result.au_codes["distances"]
 """
 
-from .acquisition import DetectorOptions
-from .errors import DatasetError, EmrecError, ModelError, StepError
-from .facs import EMOTIONS
-from .recognizer import Analysis, EvaluationReport, FaceResult, Recognizer, Result, TrainingReport
-from .datasets import Dataset, Sample, load_dataset
-from .model import EmrecModel
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "Recognizer", "Result", "FaceResult", "Analysis", "TrainingReport", "EvaluationReport", "EmrecModel",
-    "DetectorOptions",
-    "Dataset", "Sample", "load_dataset", "EMOTIONS",
-    "EmrecError", "StepError", "ModelError", "DatasetError", "__version__",
-]
+#: The public names and the module of each, imported on first use (PEP 562): the recogniser
+#: needs scikit-learn and skops, whose imports take 3-4 s on a slow machine, and `emrec --help`,
+#: `emrec --version` or `import emrec.facs` need neither (benchmarks/bench_startup.py).
+_EXPORTS = {
+    "Recognizer": "recognizer", "Result": "recognizer", "FaceResult": "recognizer", "Analysis": "recognizer",
+    "TrainingReport": "recognizer", "EvaluationReport": "recognizer",
+    "EmrecModel": "model",
+    "DetectorOptions": "acquisition",
+    "Dataset": "datasets", "Sample": "datasets", "load_dataset": "datasets",
+    "EMOTIONS": "facs",
+    "EmrecError": "errors", "StepError": "errors", "ModelError": "errors", "DatasetError": "errors",
+}
+
+__all__ = [*_EXPORTS, "__version__"]
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'emrec' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value  # looked up once
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_EXPORTS})
+
+
+if TYPE_CHECKING:  # what type checkers and editors see
+    from .acquisition import DetectorOptions
+    from .datasets import Dataset, Sample, load_dataset
+    from .errors import DatasetError, EmrecError, ModelError, StepError
+    from .facs import EMOTIONS
+    from .model import EmrecModel
+    from .recognizer import Analysis, EvaluationReport, FaceResult, Recognizer, Result, TrainingReport

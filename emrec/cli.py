@@ -10,14 +10,14 @@ import os
 import sys
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import __version__, facs
 from .acquisition import DetectorOptions, parse_min_face
+from .constants import EMOTION_STAGES, POINT_BACKENDS
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
-from .emotion import EMOTION_STAGES, published_key
 from .errors import STEP_READ, EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
-from .recognizer import POINT_BACKENDS, Recognizer, sample_image_path
 
 log = logging.getLogger("emrec")
 
@@ -30,7 +30,15 @@ def _progress(enabled: bool, desc: str, unit: str = "img"):
     return lambda items: tqdm(items, desc=desc, unit=unit, file=sys.stderr, leave=False)
 
 
+if TYPE_CHECKING:
+    from .recognizer import Recognizer
+
+
+# The recogniser (scikit-learn, skops: 3-4 s to import on a slow machine) is imported by the
+# commands that recognise, not by the parser: `emrec --help` and a mistyped argument answer at once.
 def _recognizer(args) -> Recognizer:
+    from .recognizer import Recognizer
+
     return Recognizer(args.model or "default", points=args.points, emotion_stage=args.stage,
                       detector=detector_options(args))
 
@@ -70,6 +78,8 @@ def add_both_detectors(parser: argparse.ArgumentParser) -> None:
 
 
 def cmd_recognize(args) -> int:
+    from .recognizer import sample_image_path
+
     for option, folder in (("--steps", args.steps), ("--annotate", args.annotate)):
         if folder:  # an output that can't be written is the command's error, found before any image
             with _writing(option, folder):
@@ -224,6 +234,8 @@ def _print_failures(failures) -> None:
 
 
 def cmd_train(args) -> int:
+    from .recognizer import Recognizer
+
     ds = load_dataset(args.data)
     print(f"{len(ds)} labelled images from {ds.root} ({ds.source}); per emotion: {ds.counts()}", file=sys.stderr)
     _print_unlabelled(ds)
@@ -245,6 +257,8 @@ def cmd_train(args) -> int:
 
 
 def cmd_evaluate(args) -> int:
+    from .emotion import published_key
+
     ds = load_dataset(args.data)
     rec = _recognizer(args).warm_up()  # the time per image is the images', not the start-up's
     if not args.json:

@@ -106,3 +106,12 @@ FIXED_PARAMETERS = {
     "roi2_angles": (62.5, 0.50625),
     "emotion": (0.5, 0.00225),
 }
+
+
+# --- What the interfaces offer (kept here, light to import, so that a command line can list them
+# without loading the recogniser) ------------------------------------------------------------------
+#: The feature-point backends: the thesis's contours (section 5.2.2) and dlib's landmarks.
+POINT_BACKENDS = ("contour", "landmarks")
+#: The emotion stages: the thesis's (Tables 5.3 / 5.4 from the two ROIs' AU codes), the fusion of
+#: both ROIs' scores and wrinkle states, and the single-phase classifier (emrec.emotion).
+EMOTION_STAGES = ("thesis", "fusion", "single")

@@ -41,7 +41,6 @@ from .canonical import (
 from .classifier import TrainedSVM
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
 
-EMOTION_STAGES = ("thesis", "fusion", "single")
 #: The ROI SVMs whose scores the fusion stage reads, in this order.
 FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
 #: The single-phase classifier's C, fixed, because a search of a linear SVM on 8,000 features per

@@ -20,7 +20,7 @@ import numpy as np
 from . import expression_cnn, facs
 from .acquisition import Box, DetectorOptions, Face, Glance, acquire_face, extend_to_chin, input_greys
 from .classifier import TrainedSVM, train_svm
-from .constants import FIXED_PARAMETERS
+from .constants import EMOTION_STAGES, FIXED_PARAMETERS, POINT_BACKENDS
 from .contours import ContourResult, EdgeOptions, detect_contours
 from .datasets import Dataset, Sample, group_labels
 from .errors import STEP_CLASSIFICATION, STEP_FACE_DETECTION, DatasetError, EmrecError, ModelError, StepError
@@ -41,8 +41,6 @@ log = logging.getLogger("emrec")
 DEFAULT_POINTS = "landmarks"
 
 
-#: The feature-point backends: the thesis's contours (section 5.2.2) and dlib's landmarks.
-POINT_BACKENDS = ("contour", "landmarks")
 #: Tilts below this are left alone by the rotation alignment (a second pass costs a detection).
 ALIGN_MIN_DEGREES = 3.0
 #: Rotations tried, with alignment on, where no face is found upright.
@@ -280,8 +278,8 @@ class Recognizer:
         adaptive_lines: bool = True,
         emotion_stage: str | None = None,
     ):
-        if emotion_stage is not None and emotion_stage not in emotion_stages.EMOTION_STAGES:
-            raise ValueError(f"emotion_stage must be one of {', '.join(emotion_stages.EMOTION_STAGES)}, not {emotion_stage!r}")
+        if emotion_stage is not None and emotion_stage not in EMOTION_STAGES:
+            raise ValueError(f"emotion_stage must be one of {', '.join(EMOTION_STAGES)}, not {emotion_stage!r}")
         if points is not None and points not in POINT_BACKENDS:
             raise ValueError(f"points must be one of {', '.join(POINT_BACKENDS)}, not {points!r}")
         self._emotion_cache: dict[tuple[int, int], tuple[str, dict]] = {}
@@ -786,8 +784,8 @@ class Recognizer:
         t0 = time.perf_counter()
         stages_wanted = tuple(stages)
         for name in stages_wanted + (emotion_stage,):
-            if name not in emotion_stages.EMOTION_STAGES:
-                raise ValueError(f"unknown emotion stage {name!r}; one of {', '.join(emotion_stages.EMOTION_STAGES)}")
+            if name not in EMOTION_STAGES:
+                raise ValueError(f"unknown emotion stage {name!r}; one of {', '.join(EMOTION_STAGES)}")
         if emotion_stage != "thesis" and emotion_stage not in stages_wanted:
             raise ValueError(f"emotion_stage {emotion_stage!r} is not among the trained stages {stages_wanted}")
         if symmetric not in ("separate", "averaged"):

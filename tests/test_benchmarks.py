@@ -176,3 +176,12 @@ def test_bench_no_face_times_both_settings_and_loses_no_face(tmp_path):
                            "crop 0, 512 px", "32 px face, 0.05", "40 px face, 0.05", "56 px face, 0.05",
                            "96 px face, 0.2", "128 px face, 0.2", "masked"]
     assert all(row["images"] >= 2 and row["landmarks"]["differ"] == row["contour"]["differ"] == 0 for row in check.values())
+
+
+def test_bench_startup_times_the_commands_in_new_processes(tmp_path):
+    res = _run_json(tmp_path, "bench_startup", "--repeats", "1")
+    assert res["parser_imports"] == []
+    assert set(res["median_s"]) >= {"emrec --help", "import emrec.recognizer (the baseline)", "emrec recognize (the sample)"}
+    assert all(s > 0 for s in res["median_s"].values())
+    # the recognition of the sample imports the recogniser and loads the models: never faster
+    assert res["ratio"]["emrec recognize (the sample)"] > 1

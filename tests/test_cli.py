@@ -527,3 +527,33 @@ def test_bad_command_lines_are_usage_errors(args):
     assert proc.stderr.startswith("usage: emrec"), proc.stderr
     assert "error:" in proc.stderr and "Traceback" not in proc.stderr
     assert proc.stdout == ""
+
+
+#: What the recogniser imports (3-4 s on a slow machine) and the command line's parser must not.
+HEAVY_MODULES = ("sklearn", "skops", "scipy", "pandas", "dlib", "emrec.recognizer")
+
+
+@pytest.mark.parametrize("code", [
+    "import emrec.cli; emrec.cli.build_parser()",
+    "import emrec.cli; emrec.cli.main(['--version'])",
+    "import emrec.cli; emrec.cli.main(['recognize', '--min-face', '2', 'x.jpg'])",
+    "import emrec, emrec.facs; emrec.__version__, emrec.EMOTIONS, emrec.StepError",
+], ids=["parser", "version", "argument error", "import emrec"])
+def test_the_command_line_starts_without_the_recogniser(code):
+    """`emrec --help`, `--version` and a mistyped argument answer without scikit-learn and skops
+    (benchmarks/bench_startup.py: ~0.4 s instead of ~3.5)."""
+    probe = (f"import sys\ntry:\n    {code}\nexcept SystemExit:\n    pass\n"
+             f"print(' '.join(m for m in {HEAVY_MODULES!r} if m in sys.modules))")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=TIMEOUT, cwd=REPO)
+    assert proc.returncode == 0, proc.stderr
+    assert not set(proc.stdout.split()) & set(HEAVY_MODULES), proc.stdout
+
+
+def test_emrec_names_its_classes_on_first_use():
+    """import emrec is light (PEP 562): its names load their modules when first used, and an unknown
+    name is an AttributeError as for any module."""
+    assert set(emrec.__all__) <= set(dir(emrec))
+    assert emrec.Recognizer is Recognizer and emrec.load_dataset is load_dataset
+    assert emrec.DetectorOptions().min_face_fraction == 0.2
+    with pytest.raises(AttributeError, match="no attribute 'Recogniser'"):
+        emrec.Recogniser  # noqa: B018

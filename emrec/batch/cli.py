@@ -9,8 +9,8 @@ import signal
 import sys
 
 from ..cli import add_both_detectors, add_min_face
+from ..constants import POINT_BACKENDS
 from ..errors import EmrecError
-from ..recognizer import POINT_BACKENDS
 
 DESCRIPTION = """\
 Recognise every image of INPUT (a folder, recursively; a manifest.csv; an image; or a text file

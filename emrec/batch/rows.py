@@ -50,7 +50,7 @@ from typing import Any
 
 import pyarrow as pa
 
-from ..emotion import EMOTION_STAGES
+from ..constants import EMOTION_STAGES
 from ..errors import StepError
 from ..parameters import ANGLES, DISTANCES, PARAMETER_TYPES, ROIS
 from ..points import POINT_IDS

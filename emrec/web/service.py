@@ -30,11 +30,12 @@ from .. import facs
 from ..acquisition import DetectorOptions
 from ..atomic import write_atomically
 from ..datasets import Dataset, load_dataset
-from ..emotion import EMOTION_STAGES, published_key
+from ..constants import EMOTION_STAGES, POINT_BACKENDS
+from ..emotion import published_key
 from ..errors import DatasetError, EmrecError, ModelError, StepError
 from ..imageio import ImageInput, read_image
 from ..model import EmrecModel
-from ..recognizer import POINT_BACKENDS, Recognizer, default_model_path
+from ..recognizer import Recognizer, default_model_path
 from ..steps import STEP_NAMES
 from .roots import DataRoots
 from .uploads import DEFAULT_MAX_BYTES, DEFAULT_MAX_PIXELS, decode_upload
