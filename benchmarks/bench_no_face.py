@@ -134,23 +134,34 @@ def check_sets(limit: int):
     yield "whole images", default, ((str(p), read_image(p)) for p in taiwanese + london)
     if not london:
         return
+    # Each set's images are made by a generator function, so that its arguments are bound when the
+    # set is yielded (a generator expression would read the loop's variables when iterated).
     for angle in (25, 45, 60):
-        yield f"rotated {angle}", default, ((str(p), rotated(read_image(p), np.zeros((0, 2)), angle if i % 2 == 0 else -angle)[0])
-                                            for i, p in enumerate(london))
+        yield f"rotated {angle}", default, _rotated(london, angle)
     faces = london_faces(limit) or []
     # 256 px crops are searched in full (their smallest face, 51 px, is under SCREEN_MIN_FACE);
     # 512 px ones are screened, by the look at the image with a border too.
     for side, margin in ((256, -0.1), (256, -0.05), (256, 0.0), (512, -0.1), (512, -0.05), (512, 0.0)):
-        yield f"crop {margin:g}, {side} px", default, (
-            (str(i), crop(image, box, margin, side)[0]) for i, (image, box, _) in enumerate(faces))
+        yield f"crop {margin:g}, {side} px", default, _made(faces, lambda image, box, m=margin, s=side: crop(image, box, m, s)[0])
     # Faces far away: searched down to 0.05 of the frame in full; at the default smallest face,
     # screened from 96 px (0.2 of the frame's 480 px) on.
     for side, options in ((32, DetectorOptions(min_face_fraction=0.05)), (40, DetectorOptions(min_face_fraction=0.05)),
                           (56, DetectorOptions(min_face_fraction=0.05)), (96, default), (128, default)):
-        yield f"{side} px face, {options.min_face_fraction:g}", options, (
-            (str(i), placed(image, box, side)) for i, (image, box, _) in enumerate(faces))
+        yield f"{side} px face, {options.min_face_fraction:g}", options, _made(faces, lambda image, box, s=side: placed(image, box, s))
     marks = placements(london)
     yield "masked", default, ((p, mask(read_image(p), m)) for p, m in marks.items() if not isinstance(m, StepError))
+
+
+def _rotated(paths: list[Path], angle: float):
+    """(path, image) of each image turned by `angle` degrees, the sign alternating by image."""
+    for i, p in enumerate(paths):
+        yield str(p), rotated(read_image(p), np.zeros((0, 2)), angle if i % 2 == 0 else -angle)[0]
+
+
+def _made(faces: list, make):
+    """(index, image) of each of bench_crops.london_faces made into a test image by make(image, box)."""
+    for i, (image, box, _) in enumerate(faces):
+        yield str(i), make(image, box)
 
 
 def check(limit: int) -> dict:

@@ -90,6 +90,13 @@ def test_recognize_console_script_is_installed():
     assert proc.returncode == 0 and proc.stdout.strip() == f"emrec {emrec.__version__}"
 
 
+def test_python_m_emrec_is_the_command():
+    proc = subprocess.run([sys.executable, "-m", "emrec", "--version"], capture_output=True, text=True, timeout=TIMEOUT, cwd=REPO)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"emrec {emrec.__version__}"
+    proc = subprocess.run([sys.executable, "-m", "emrec", "bogus"], capture_output=True, text=True, timeout=TIMEOUT, cwd=REPO)
+    assert proc.returncode == 2 and proc.stderr.startswith("usage: emrec")
+
+
 def test_recognize_json_of_the_sample():
     proc = run("recognize", "--json")
     assert proc.returncode == 0, proc.stderr
