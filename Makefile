@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-large benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -45,6 +45,10 @@ benchmark-no-face: setup
 # How long the command takes to start (docs/bench_startup.txt).
 benchmark-startup: setup
 	.venv/bin/python benchmarks/bench_startup.py
+
+# Phone-sized photos: their shrinks in one step and halved first (docs/bench_large.txt).
+benchmark-large: setup
+	.venv/bin/python benchmarks/bench_large.py
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

@@ -288,15 +288,36 @@ def input_greys(image_bgr: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return raw, cv2.equalizeHist(raw)
 
 
-def shrunk_for_detection(grey: np.ndarray, scale: float) -> np.ndarray:
-    """The grey image shrunk by `scale` (< 1) by area averaging, in one step.
+#: From this many source pixels on (2048x2048), area_shrink halves first. Every image of the
+#: figures in README and docs/ is under it, and so shrunk as before: taiwanese's 256x256,
+#: frl_london's 1350x1350 and the copy of it with the face-crop search's border (2025x2025, 4.1
+#: MP), bench_core's 1024x681. A phone's photo (9-12 MP) is over it.
+LARGE_SHRINK_PIXELS = 4_200_000
 
-    One step, not by the whole factor first (OpenCV's fast path, ~0.7 ms less for a 1024x681 image,
-    the eleventh session's choice): the two-step shrink differs from this one by a grey level or
-    two, and the cascade answers with boxes 2.9% of their side away. The contour path is as
-    fragile as the thesis found (6.2.3): its frl_london point error went 0.098 -> 0.103 (the
+
+def area_shrink(image: np.ndarray, size: tuple[int, int] | None = None, scale: float | None = None) -> np.ndarray:
+    """cv2.resize(image, size, fx=scale, fy=scale, interpolation=cv2.INTER_AREA): the image shrunk
+    to size (width, height), or by scale, by area averaging.
+
+    In one step, except where the source has LARGE_SHRINK_PIXELS or more: then halved while it is
+    still twice the size asked for or more (OpenCV's fast path, ~0.1 ns a pixel against ~3 for
+    other factors), and the rest in one step. A 3024x3024 photo's copy for detection takes ~1
+    ms so instead of ~30; a 4032x3024 JPEG is read and recognised in 0.77-0.78 of the time
+    (benchmarks/bench_large.py). Not on smaller images: the steps differ from one by a grey level
+    or two, and the cascade answers with boxes 2.9% of their side away; the contour path, as
+    fragile as the thesis found (6.2.3), had its frl_london point error go 0.098 -> 0.103 so (the
     aim is <= 0.10, docs/points.md, thirteenth session)."""
-    return cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    large = image.shape[0] * image.shape[1] >= LARGE_SHRINK_PIXELS
+    while large and (min(image.shape[1] / size[0], image.shape[0] / size[1]) if size else 1.0 / scale) >= 2:
+        image = cv2.resize(image, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
+        if scale:
+            scale *= 2
+    return cv2.resize(image, size, fx=scale or 0, fy=scale or 0, interpolation=cv2.INTER_AREA)
+
+
+def shrunk_for_detection(grey: np.ndarray, scale: float) -> np.ndarray:
+    """The grey image shrunk by `scale` (< 1) by area averaging (area_shrink)."""
+    return area_shrink(grey, scale=scale)
 
 
 def _run_cascade(grey: np.ndarray, scale: float, scale_factor: float, min_neighbors: int,
@@ -549,8 +570,9 @@ def normalise(grey: np.ndarray, box: Box) -> np.ndarray:
     """The face resized to 270x300 with OpenCV's scaling function (section 5.2.1)."""
     check_normalisable(box)
     crop = crop_padded(grey, box)
-    interpolation = cv2.INTER_AREA if crop.shape[1] > FACE_WIDTH else cv2.INTER_LINEAR
-    return cv2.resize(crop, (FACE_WIDTH, FACE_HEIGHT), interpolation=interpolation)
+    if crop.shape[1] > FACE_WIDTH:
+        return area_shrink(crop, (FACE_WIDTH, FACE_HEIGHT))
+    return cv2.resize(crop, (FACE_WIDTH, FACE_HEIGHT), interpolation=cv2.INTER_LINEAR)
 
 
 def acquire_face(

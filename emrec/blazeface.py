@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from . import litert
+from .acquisition import area_shrink
 
 MODEL_FILE = "face_detection_short_range.tflite"
 #: Side of the network's square input, pixels.
@@ -116,7 +117,7 @@ def network_input(grey: np.ndarray) -> tuple[np.ndarray, float, tuple[float, flo
     side = max(h, w)
     top, left = (side - h) // 2, (side - w) // 2
     square = cv2.copyMakeBorder(grey, top, side - h - top, left, side - w - left, cv2.BORDER_CONSTANT, value=0)
-    small = cv2.resize(square, (INPUT_SIZE, INPUT_SIZE), interpolation=cv2.INTER_AREA)
+    small = area_shrink(square, (INPUT_SIZE, INPUT_SIZE))
     x = small.astype(np.float32) / 127.5 - 1.0
     return np.repeat(x[:, :, None], 3, axis=2)[None], float(side), (float(left), float(top))
 

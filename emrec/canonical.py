@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from .acquisition import area_shrink
 from .points import POINT_IDS
 
 #: Side of the canonical face image, pixels.
@@ -107,10 +108,11 @@ def canonical_face(grey: np.ndarray, mpeg4: np.ndarray, points: np.ndarray | Non
         x1, y1 = np.minimum(np.ceil(centre + half), (grey.shape[1], grey.shape[0])).astype(int)
         # Shrunk by a whole factor, which leaves the warp a scale of about 0.55-1.4: area
         # averaging by a whole factor takes OpenCV's fast path, 0.03-0.3 ms where shrinking
-        # to exactly 1.2x the canonical scale took ~0.9 ms on a 1024x681 image's face.
+        # to exactly 1.2x the canonical scale took ~0.9 ms on a 1024x681 image's face (a large
+        # photo's area is halved first: area_shrink).
         factor = max(2, round(1.0 / (1.2 * scale)))
         shrink = 1.0 / factor
-        grey = cv2.resize(grey[y0:y1, x0:x1], None, fx=shrink, fy=shrink, interpolation=cv2.INTER_AREA)
+        grey = area_shrink(grey[y0:y1, x0:x1], scale=shrink)
         offset = np.array([x0, y0], np.float64)
         src = (src - offset) * shrink
         to_local = np.array([[shrink, 0, -x0 * shrink], [0, shrink, -y0 * shrink]])

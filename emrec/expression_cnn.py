@@ -28,7 +28,7 @@ import cv2
 import numpy as np
 
 from . import litert
-from .acquisition import Box, crop_padded
+from .acquisition import Box, area_shrink, crop_padded
 
 #: The network's classes, in its output order (fer's labels, in emrec's names).
 CLASSES = ("angry", "disgusted", "fearful", "happy", "sad", "surprised", "neutral")
@@ -60,13 +60,17 @@ def face_crop(grey: np.ndarray, corners: np.ndarray) -> np.ndarray:
     x0, y0 = np.floor(corners.min(axis=0)).astype(int)
     x1, y1 = np.ceil(corners.max(axis=0)).astype(int)
     region = crop_padded(grey, Box(int(x0), int(y0), int(x1 - x0), int(y1 - y0)))
-    interpolation = cv2.INTER_AREA if side > INPUT_SIZE else cv2.INTER_LINEAR
+
+    def resized(size: tuple[int, int]) -> np.ndarray:
+        if side > INPUT_SIZE:
+            return area_shrink(region, size)
+        return cv2.resize(region, size, interpolation=cv2.INTER_LINEAR)
+
     local = corners - (x0, y0)
     if local[0, 1] == local[1, 1] and local[0, 0] == local[3, 0]:  # upright: the region is the square
-        return cv2.resize(region, (INPUT_SIZE, INPUT_SIZE), interpolation=interpolation)
+        return resized((INPUT_SIZE, INPUT_SIZE))
     f = INPUT_SIZE / side
-    small = cv2.resize(region, (max(1, round(region.shape[1] * f)), max(1, round(region.shape[0] * f))),
-                       interpolation=interpolation)
+    small = resized((max(1, round(region.shape[1] * f)), max(1, round(region.shape[0] * f))))
     local = local * (small.shape[1] / region.shape[1], small.shape[0] / region.shape[0])
     target = np.float32([[0, 0], [INPUT_SIZE, 0], [INPUT_SIZE, INPUT_SIZE]])
     warp = cv2.getAffineTransform(local[:3].astype(np.float32), target)

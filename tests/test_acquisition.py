@@ -14,12 +14,14 @@ import pytest
 import emrec
 from emrec import Recognizer
 from emrec.acquisition import (
+    LARGE_SHRINK_PIXELS,
     SCREEN_MIN_FACE,
     Box,
     DetectorOptions,
     Face,
     Glance,
     acquire_face,
+    area_shrink,
     closest_face,
     crop_padded,
     detect_faces,
@@ -411,6 +413,28 @@ def test_detector_options_refuse_a_smallest_face_that_is_no_share():
     for bad in (0, -0.1, 1.5, float("nan"), True, "0.1"):
         with pytest.raises(ValueError, match=r"share of the image's shorter side in \(0, 1\]"):
             DetectorOptions(min_face_fraction=bad)
+
+
+def test_area_shrink_is_one_step_under_the_limit_and_halves_a_large_photo_first():
+    grey = equalised_grey(read_image(FIXTURES / "london_001_happy.jpg"))
+    # Under the limit (every image of the figures): OpenCV's one step, to the pixel.
+    for size, scale in (((270, 300), None), (None, 0.3)):
+        np.testing.assert_array_equal(area_shrink(grey, size, scale),
+                                      cv2.resize(grey, size, fx=scale or 0, fy=scale or 0, interpolation=cv2.INTER_AREA))
+    # A phone-sized copy (4.3x, 6.7 MP): halved first, then the rest, to the size one step gives,
+    # and the same picture: most pixels within a grey level, a few more at sharp edges.
+    large = cv2.resize(grey, None, fx=4.3, fy=4.3, interpolation=cv2.INTER_CUBIC)
+    assert large.size >= LARGE_SHRINK_PIXELS
+    for size, scale in (((270, 300), None), (None, 24 / (0.2 * large.shape[0]))):
+        one = cv2.resize(large, size, fx=scale or 0, fy=scale or 0, interpolation=cv2.INTER_AREA)
+        mine = area_shrink(large, size, scale)
+        assert mine.shape == one.shape and mine.dtype == np.uint8
+        assert not np.array_equal(mine, one)  # the large path is another computation
+        diff = np.abs(mine.astype(int) - one)
+        assert np.median(diff) <= 1 and diff.mean() < 3
+    # The cascade finds the face of the large copy where it finds it on the image itself.
+    small, big = detect_faces(grey)[0], detect_faces(large)[0]
+    assert iou(Box(*(int(round(v / 4.3)) for v in big.to_list())), small) > 0.85
 
 
 def test_shrink_for_detection_in_one_area_step():

@@ -185,3 +185,16 @@ def test_bench_startup_times_the_commands_in_new_processes(tmp_path):
     assert all(s > 0 for s in res["median_s"].values())
     # the recognition of the sample imports the recogniser and loads the models: never faster
     assert res["ratio"]["emrec recognize (the sample)"] > 1
+
+
+@needs_london
+def test_bench_large_compares_one_step_and_halving_on_a_phone_photo(tmp_path):
+    res = _run_json(tmp_path, "bench_large", "--limit", "1", "--repeats", "1")
+    for points in ("landmarks", "contour"):
+        ms = res["speed"][points]
+        assert set(ms) == {"one step", "halving"} and all(m["total"] > m["read"] > 0 for m in ms.values())
+        rows = res["accuracy"][points]
+        assert list(rows) == ["own size (1350 px)", "x2, one step", "x2, halving"]
+        # the first neutral and the first smiling face, found at every size either way
+        assert all(row["images"] == 2 and row["recognised"] == 1.0 and row["point_faces"] == 1 for row in rows.values())
+        assert all(row["point_error"] < 0.2 for row in rows.values())
