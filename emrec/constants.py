@@ -112,6 +112,6 @@ FIXED_PARAMETERS = {
 # without loading the recogniser) ------------------------------------------------------------------
 #: The feature-point backends: the thesis's contours (section 5.2.2) and dlib's landmarks.
 POINT_BACKENDS = ("contour", "landmarks")
-#: The emotion stages: the thesis's (Tables 5.3 / 5.4 from the two ROIs' AU codes), the fusion of
-#: both ROIs' scores and wrinkle states, and the single-phase classifier (emrec.emotion).
+#: The emotion stages: the thesis's (its third SVM on the two ROIs' AU codes, Table 5.3), the
+#: fusion of both ROIs' scores and wrinkle states, and the single-phase classifier (emrec.emotion).
 EMOTION_STAGES = ("thesis", "fusion", "single")
