@@ -19,6 +19,9 @@ from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .errors import STEP_READ, EmrecError, StepError
 from .evaluation import format_report, plot_confusion_matrix, plot_roc
 
+if TYPE_CHECKING:
+    from .recognizer import Recognizer
+
 log = logging.getLogger("emrec")
 
 
@@ -28,10 +31,6 @@ def _progress(enabled: bool, desc: str, unit: str = "img"):
     from tqdm import tqdm
 
     return lambda items: tqdm(items, desc=desc, unit=unit, file=sys.stderr, leave=False)
-
-
-if TYPE_CHECKING:
-    from .recognizer import Recognizer
 
 
 # The recogniser (scikit-learn, skops: 3-4 s to import on a slow machine) is imported by the
