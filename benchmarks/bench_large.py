@@ -82,26 +82,34 @@ def enlarged(image: np.ndarray, scale: float) -> np.ndarray:
 
 
 def accuracy(rec: Recognizer, items, scale: float) -> dict:
-    """Recognised / 7-class / neutral vs happy of the model's answer, and the mean point error."""
-    seven = two = found = 0
-    errors = []
+    """{row: recognised / 7-class / neutral vs happy of the model's answer and the mean point
+    error}: the images at their own size, and enlarged `scale` times with each setting (each image
+    read and enlarged once)."""
+    runs = {"own size (1350 px)": (1.0, "one step"), **{f"x{scale:g}, {s}": (scale, s) for s in SETTINGS}}
+    tally = {row: {"found": 0, "seven": 0, "two": 0, "errors": []} for row in runs}
     for path, label, truth, iod in items:
-        try:
-            r = rec.recognize(enlarged(cv2.imread(str(path)), scale), max_faces=1)
-        except StepError:
-            continue
-        found += 1
-        seven += r.emotion == label
-        s = r.scores[published_key(rec.emotion_stage)]["emotion"]
-        two += (s["happy"] > s["neutral"]) == (label == "happy")
-        if truth is not None:
-            # A pixel's centre x of the original is (x + 0.5) * scale - 0.5 of the enlarged one.
-            true = (truth + 0.5) * scale - 0.5
-            points = np.array([r.points[p] for p in POINT_IDS], np.float64)
-            errors.append(normalised_errors(points, true, iod * scale).mean())
+        image = cv2.imread(str(path))
+        large = enlarged(image, scale)
+        for row, (factor, setting) in runs.items():
+            with shrinking(setting):
+                try:
+                    r = rec.recognize(image if factor == 1 else large, max_faces=1)
+                except StepError:
+                    continue
+            t = tally[row]
+            t["found"] += 1
+            t["seven"] += r.emotion == label
+            s = r.scores[published_key(rec.emotion_stage)]["emotion"]
+            t["two"] += (s["happy"] > s["neutral"]) == (label == "happy")
+            if truth is not None:
+                # A pixel's centre x of the original is (x + 0.5) * factor - 0.5 of the enlarged one.
+                true = (truth + 0.5) * factor - 0.5
+                points = np.array([r.points[p] for p in POINT_IDS], np.float64)
+                t["errors"].append(normalised_errors(points, true, iod * factor).mean())
     n = len(items)
-    return {"images": n, "recognised": found / n, "seven_class": seven / n, "neutral_vs_happy": two / n,
-            "point_error": float(np.mean(errors)) if errors else None, "point_faces": len(errors)}
+    return {row: {"images": n, "recognised": t["found"] / n, "seven_class": t["seven"] / n, "neutral_vs_happy": t["two"] / n,
+                  "point_error": float(np.mean(t["errors"])) if t["errors"] else None, "point_faces": len(t["errors"])}
+            for row, t in tally.items()}
 
 
 def speed(recs: dict[str, Recognizer], path: Path, repeats: int) -> dict:
@@ -147,10 +155,7 @@ def main() -> int:
         print(f"accuracy: skipped, {SHARED / 'frl_london'} not found")
     for points in POINT_BACKENDS if items else ():
         rec = Recognizer(default_model_path(points)).warm_up()
-        rows = {"own size (1350 px)": accuracy(rec, items, 1.0)}
-        for setting in SETTINGS:
-            with shrinking(setting):
-                rows[f"x{args.scale:g}, {setting}"] = accuracy(rec, items, args.scale)
+        rows = accuracy(rec, items, args.scale)
         out["accuracy"][points] = rows
         print(f"\n== {default_model_path(points).name}: frl_london ({len(items)} images): recognised / 7-class / "
               f"neutral vs happy / point error (of the neutral faces) ==")
