@@ -22,8 +22,15 @@ rotated by 25, 45 and 60 degrees (the sign alternating by image), cropped at mar
 and 0 to 256 and 512 px (bench_crops.py), placed at 32, 40 and 56 px in a 640x480 frame with the
 smallest face 0.05 and at 96 and 128 px with the default 0.2 (bench_face_size.py) and masked
 (bench_occlusion.py); each recognised with the screen off and on,
-both models, and the images whose result (every field but the times) differs counted. About 35
-minutes; --limit N takes the first N images of each set.
+both models, and the images whose result (every field but the times) differs counted.
+
+False faces (--check, the same sets; and the speed's "face found (verify off)"): with the
+verification (DetectorOptions.verify, on by default with the fallback) the cascade's faces of the
+searches after the first (its retry, the bordered search, the rotated searches) are kept only
+where the fallback detector finds the face too. Each image is recognised with it off as well, and
+every result it changes is listed with both, to look at: a false face dropped, a false face
+replaced by the true one a later search finds, or a face lost. About 50 minutes; --limit N takes
+the first N images of each set.
 """
 
 from __future__ import annotations
@@ -101,12 +108,16 @@ def speed(repeats: int, min_face: float) -> dict:
         recs = pair(points, DetectorOptions(min_face_fraction=min_face))
         ms = timed(recs, images, repeats)
         found = {name: not isinstance(answer(recs["screen on"], image), str) for name, image in images.items()}
+        unverified = Recognizer(default_model_path(points),
+                                detector=DetectorOptions(min_face_fraction=min_face, verify=False)).warm_up()
+        found_unverified = {name: not isinstance(answer(unverified, image), str) for name, image in images.items()}
         print(f"\n== {default_model_path(points).name}, smallest face {min_face:g}: ms per image, median of {repeats} ==")
-        print(f"  {'image':32s}{'shape':>12s}{'screen off':>12s}{'screen on':>12s}{'ratio':>8s}  face found")
+        print(f"  {'image':32s}{'shape':>12s}{'screen off':>12s}{'screen on':>12s}{'ratio':>8s}  face found (verify off)")
         for name, image in images.items():
             off, on = ms[name]["screen off"], ms[name]["screen on"]
-            print(f"  {name:32s}{'x'.join(map(str, image.shape[1::-1])):>12s}{off:12.1f}{on:12.1f}{on / off:8.3f}  {found[name]}")
-        out[points] = {"ms": ms, "face_found": found}
+            print(f"  {name:32s}{'x'.join(map(str, image.shape[1::-1])):>12s}{off:12.1f}{on:12.1f}{on / off:8.3f}"
+                  f"  {found[name]} ({found_unverified[name]})")
+        out[points] = {"ms": ms, "face_found": found, "face_found_verify_off": found_unverified}
         faceless = [n for n in images if not found[n]]
         if faceless:
             off = statistics.median(ms[n]["screen off"] for n in faceless)
@@ -164,20 +175,46 @@ def _made(faces: list, make):
         yield str(i), make(image, box)
 
 
+def brief(answer: dict | str) -> str:
+    """One line of a result: the published emotion and where its face was found, or the error."""
+    if isinstance(answer, str):
+        return answer
+    face = answer["face"]
+    return (f"{answer['emotion']}, face {face['box']} by {face['detector']}"
+            + (f" turned {face['rotation']:g}" if face["rotation"] else "") + f", {len(answer['faces'])} in all")
+
+
 def check(limit: int) -> dict:
+    """Per set and model: the images whose result differs with the screen off (faces lost), and
+    those whose result differs with the verification off (DetectorOptions.verify: each with both
+    results, to look at)."""
     out = {}
-    print("\n== faces lost: images whose result differs with the screen on (of the images, both models) ==")
+    print("\n== faces lost: images whose result differs with the screen on (of the images, both models);"
+          " results the verification changes ==")
     made: dict[DetectorOptions, dict] = {}  # the recognisers of each detector, loaded once
     for name, detector, images in check_sets(limit):
         images = list(images)
         if detector not in made:
-            made[detector] = {points: pair(points, detector) for points in POINTS}
-        recs = made[detector]
+            made[detector] = {points: {**pair(points, detector),
+                                       "verify off": Recognizer(default_model_path(points),
+                                                                detector=replace(detector, verify=False)).warm_up()}
+                              for points in POINTS}
         row = {"images": len(images)}
-        for points, (off, on) in ((p, tuple(r.values())) for p, r in recs.items()):
-            differ = [key for key, image in images if answer(off, image) != answer(on, image)]
-            row[points] = {"differ": len(differ), "differing": differ}
-        print(f"  {name:20s}{len(images):6d} images: " + ", ".join(f"{p} {row[p]['differ']} differ" for p in POINTS), flush=True)
+        for points, recs in made[detector].items():
+            differ, verified = [], []
+            for key, image in images:
+                result = answer(recs["screen on"], image)
+                if answer(recs["screen off"], image) != result:
+                    differ.append(key)
+                unverified = answer(recs["verify off"], image)
+                if unverified != result:
+                    verified.append({"image": key, "verify off": brief(unverified), "verify on": brief(result)})
+            row[points] = {"differ": len(differ), "differing": differ, "verified": verified}
+        print(f"  {name:20s}{len(images):6d} images: " + ", ".join(f"{p} {row[p]['differ']} differ" for p in POINTS)
+              + "; verification: " + ", ".join(f"{p} {len(row[p]['verified'])} changed" for p in POINTS), flush=True)
+        for points in POINTS:
+            for v in row[points]["verified"]:
+                print(f"      {points} {v['image']}: {v['verify off']}  ->  {v['verify on']}")
         out[name] = row
     return out
 

@@ -76,6 +76,14 @@ class DetectorOptions:
         taiwanese and frl_london (whole, rotated, cropped, placed small, masked) every result is
         the same with and without it (benchmarks/bench_no_face.py --check). Without the
         fallback (thesis()) there is no screen: the cascade alone searches.
+    verify : with the fallback on, the cascade's faces of the searches after the first (its
+        retry, the bordered search, and every search of a turned image in the Recognizer's
+        rotated search) are kept only where the fallback detector, looking at the face, finds it
+        too (verified_faces). Those searches look at many more windows than the first, where the
+        cascade finds false faces: in textures, on a cat, inside a face that is tilted. Faces
+        of the first search aren't verified (none of the 1,436 taiwanese and frl_london photos'
+        is false; it would cost ~3 ms an image), nor faces under VERIFY_MIN_FACE px, which
+        the fallback doesn't tell from textures.
     """
 
     scale_factor: float = 1.2
@@ -87,6 +95,7 @@ class DetectorOptions:
     both_detectors: bool = False
     crop_border: float = 0.25
     screen: bool = True
+    verify: bool = True
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
@@ -104,12 +113,17 @@ class DetectorOptions:
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
         return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False, crop_border=0.0,
-                   screen=False)
+                   screen=False, verify=False)
 
     @property
     def screens(self) -> bool:
         """The fallback detector screens the images where the cascade's first search finds no face."""
         return self.screen and self.fallback
+
+    @property
+    def verifies(self) -> bool:
+        """The fallback detector verifies the cascade's faces of the further searches."""
+        return self.verify and self.fallback
 
 
 def check_min_face(fraction: float) -> float:
@@ -417,7 +431,7 @@ class Glance:
 
 
 def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
-                 glance: Glance | None = None) -> list[Box]:
+                 glance: Glance | None = None, turned: bool = False) -> list[Box]:
     """Every face of the Haar cascade in an equalised grey image, input pixels, largest first.
 
     A face crop (an image that is little more than a face: another detector's output, a dataset
@@ -433,10 +447,15 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
 
     With options.screens, where the first search finds nothing and the fallback detector's look
     at the image (glance, made here where not given) sees no face either, nothing more is searched.
+    With options.verifies, the faces of the retry and of the bordered search (of every search
+    where turned: the image is a turned copy of the input, the Recognizer's rotated search) are
+    verified_faces.
     """
     min_side = smallest_face_px(grey, options)
     screen = (glance or Glance(grey, options)) if options.screens else None
-    faces = _search(grey, options, min_side, screen=screen)
+    faces, retried = _search(grey, options, min_side, screen=screen)
+    if retried or turned:
+        faces = verified_faces(grey, faces, options)
     if not faces and screen is not None and screen.sees_no_face():
         return faces
     short = min(grey.shape[:2])
@@ -446,29 +465,51 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # On the first search's shrunk image (one shrunk for larger faces finds larger boxes
         # around any face: 729 of the 1,232 taiwanese ones moved); where a face was found, only
         # the windows of BORDERED_WINDOWS of it and more, and no finer retry.
-        found = [Box(b.x - k, b.y - k, b.w, b.h)
-                 for b in _search(bordered, replace(options, retry=False) if faces else options, min_side,
-                                  int(BORDERED_WINDOWS * faces[0].w) if faces else 0)]
+        found, _ = _search(bordered, replace(options, retry=False) if faces else options, min_side,
+                           int(BORDERED_WINDOWS * faces[0].w) if faces else 0)
+        # Verified on the input, which face_score pads with mid-grey: BlazeFace doesn't see the
+        # face of a tight crop in the replicated border's streaks (frl_london cut a tenth inside
+        # the cascade's box: 0.0, with mid-grey 0.78).
+        found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options)
         if found and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w):
             faces = found
     return faces
 
 
 def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least: int = 0,
-            screen: Glance | None = None) -> list[Box]:
+            screen: Glance | None = None) -> tuple[list[Box], bool]:
     """The cascade's faces of at least min_side pixels, on the image shrunk so that such a face is
     options.detection_min_px (then at finer steps on a larger copy where options.retry and none,
     unless the screen's look sees no face); at_least: on the same shrunk image, only the windows
-    of at least so many pixels."""
+    of at least so many pixels. With whether they are the retry's."""
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
         scale = options.detection_min_px / min_side
     boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors,
                          max(24, int(round(max(min_side, at_least) * scale))))
-    if not boxes and options.retry and scale < 1.0 and (screen is None or not screen.sees_no_face()):
+    retried = not boxes and options.retry and scale < 1.0 and (screen is None or not screen.sees_no_face())
+    if retried:
         scale = min(1.0, 2 * scale)
         boxes = _run_cascade(grey, scale, 1.1, options.min_neighbors, max(24, int(round(min_side * scale))))
-    return sorted(boxes, key=lambda b: b.area, reverse=True)
+    return sorted(boxes, key=lambda b: b.area, reverse=True), retried
+
+
+#: verified_faces leaves faces under this side alone: BlazeFace scores London faces placed small
+#: in a 640x480 frame under its threshold (56 px: 27 of 181 the cascade found; 96 px: 3 of 188),
+#: and textures as faces, where it sees them small (the screen's limit, SCREEN_MIN_FACE).
+VERIFY_MIN_FACE = 80
+
+
+def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions) -> list[Box]:
+    """The cascade's faces of an equalised grey image that the fallback detector finds too, where
+    options.verifies: BlazeFace's face_score on a square about each face over its MIN_SCORE
+    (emrec.blazeface), or the face under VERIFY_MIN_FACE px (left alone). One network run a face."""
+    if not options.verifies or not faces:
+        return faces
+    from . import blazeface
+
+    return [f for f in faces
+            if f.w < VERIFY_MIN_FACE or blazeface.face_score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
 
 
 def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
@@ -486,7 +527,7 @@ SEARCHES = ("both", "cascade", "fallback")
 
 
 def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), search: str = "both",
-               glance: Glance | None = None) -> tuple[list[Box], tuple[str, ...]]:
+               glance: Glance | None = None, turned: bool = False) -> tuple[list[Box], tuple[str, ...]]:
     """The faces of an equalised grey image, largest first, and the detector of each ("haar" or
     "blazeface", Face.detectors). search "both": the cascade, then where it finds none and
     options.fallback is on, the fallback; "cascade": no fallback where the cascade finds none
@@ -494,12 +535,12 @@ def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), s
     "fallback": the fallback alone. With options.both_detectors, where the cascade finds faces
     the fallback's others are added (the faces whose boxes overlap none of the cascade's).
     glance : the fallback detector's look at this image (Glance), where one is kept across searches
-    (the Recognizer's); made here where needed otherwise."""
+    (the Recognizer's); made here where needed otherwise. turned : as detect_faces's."""
     if search not in SEARCHES:
         raise ValueError(f"search must be one of {', '.join(SEARCHES)}, not {search!r}")
     glance = glance or Glance(grey, options)  # no network run until something looks
     if search != "fallback":
-        faces = detect_faces(grey, options, glance)
+        faces = detect_faces(grey, options, glance, turned)
         if faces and options.both_detectors:
             others = [b for b in fallback_faces(grey, options, glance) if not any(_overlap(b, f) for f in faces)]
             found = sorted([(f, "haar") for f in faces] + [(b, "blazeface") for b in others],
@@ -635,7 +676,7 @@ def acquire_face(
     if box is None:
         if rotation and glance is not None:
             raise ValueError("a glance is of the upright input: a rotated search takes its own")
-        faces, detectors = find_faces(grey, options, search, glance)
+        faces, detectors = find_faces(grey, options, search, glance, turned=bool(rotation))
         box = closest_face(faces)
     else:
         faces, detectors = [box], (found_by,)

@@ -60,6 +60,10 @@ MAX_WINDOWS = 64
 SIDE_PER_EYES = 1.597
 SIDE_PER_MOUTH = 0.906
 CENTRE_TOWARDS_MOUTH = 0.240
+#: face_score's square around a face, in the face box's sides: the face fills half of it. The
+#: cascade's faces of the 1,436 taiwanese and frl_london photos score 0.82 or more so, at 1.5
+#: sides 0.75, at 2.5 0.81 (exploration, twenty-first session).
+VERIFY_SQUARE = 2.0
 
 
 @dataclass(frozen=True)
@@ -259,3 +263,21 @@ def detect(grey: np.ndarray, min_side: float | None = None, seen: Look | None = 
         if not kept or (_iou(d.corners.ravel(), np.array([k.corners.ravel() for k in kept])) <= MERGE_IOU).all():
             kept.append(d)
     return kept
+
+
+def face_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
+    """BlazeFace's confidence that the square box (x, y, side) of a grey image holds a face: the
+    score of its most confident detection centred inside the box, looking at a square of
+    VERIFY_SQUARE box sides about the box's centre (mid-grey where the square runs off the image,
+    as the screen's bordered look, emrec.acquisition.Glance); 0 where it detects none there.
+    emrec.acquisition verifies the cascade's faces so (DetectorOptions.verify)."""
+    x, y, side = box
+    square = int(round(VERIFY_SQUARE * side))
+    x0, y0 = int(round(x + (side - square) / 2)), int(round(y + (side - square) / 2))
+    h, w = grey.shape[:2]
+    pad = max(0, -x0, -y0, x0 + square - w, y0 + square - h)
+    if pad:
+        grey = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=128)
+    near = [d.score for d in detect(grey[y0 + pad:y0 + pad + square, x0 + pad:x0 + pad + square])
+            if (np.abs(d.corners.mean(axis=0) - square / 2) < side / 2).all()]
+    return max(near, default=0.0)

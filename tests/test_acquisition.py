@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 import emrec
-from emrec import Recognizer
+from emrec import Recognizer, blazeface
 from emrec.acquisition import (
     LARGE_SHRINK_PIXELS,
     SCREEN_MIN_FACE,
+    VERIFY_MIN_FACE,
     Box,
     DetectorOptions,
     Face,
@@ -30,6 +31,7 @@ from emrec.acquisition import (
     find_faces,
     normalise,
     shrunk_for_detection,
+    verified_faces,
 )
 from emrec.constants import CHIN_EXTENSION, FACE_HEIGHT, FACE_WIDTH, MIN_FACE_SIZE
 from emrec.errors import STEP_FACE_DETECTION, STEP_NORMALISATION, StepError
@@ -358,13 +360,42 @@ def test_the_screen_drops_the_false_faces_of_the_later_searches():
     cascade's retry finds a "face" in grass and the default recogniser's rotated search one in
     a rocket launch, then answered with an emotion; the fallback detector sees no face in
     either, and with the screen they have none."""
-    options = DetectorOptions(min_face_fraction=0.1)
+    options = DetectorOptions(min_face_fraction=0.1, verify=False)
     grass, rocket = (cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
     assert detect_faces(equalised_grey(grass), replace(options, screen=False))
     assert not detect_faces(equalised_grey(grass), options)
     assert Recognizer(detector=replace(options, screen=False)).recognize(rocket).face["rotation"] != 0.0
     with pytest.raises(StepError, match="no face"):
         Recognizer(detector=options).recognize(rocket)
+
+
+def test_the_verification_drops_the_false_faces_of_the_later_searches():
+    """The same two photos without the screen: the fallback detector, looking at each false face
+    of the retry and of the rotated search, finds no face there, so the cascade's are dropped."""
+    options = DetectorOptions(min_face_fraction=0.1, screen=False)
+    grass, rocket = (cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
+    grey = equalised_grey(grass)
+    (false,) = detect_faces(grey, replace(options, verify=False))
+    assert false.w >= VERIFY_MIN_FACE and blazeface.face_score(grey, (false.x, false.y, false.w)) < blazeface.MIN_SCORE
+    assert verified_faces(grey, [false], options) == []
+    assert detect_faces(grey, options) == []
+    with pytest.raises(StepError, match="no face"):
+        Recognizer(detector=options).recognize(rocket)
+
+
+def test_the_verification_lets_the_bordered_search_find_a_tight_crops_face():
+    """A crop a tenth inside the cascade's box (bench_crops.py's margin -0.1, 512 px): the first
+    search finds nothing, its retry a false face of a fifth of the crop, which hid the face from
+    the bordered search; dropped, the bordered search finds the face (the crop's whole side)."""
+    image = read_image(FIXTURES / "london_003_neutral.jpg")
+    b = detect_faces(equalised_grey(image))[0]
+    half, cx, cy = 0.4 * b.w, b.x + b.w / 2, b.y + 0.6 * b.h
+    square = Box(int(round(cx - half)), int(round(cy - half)), int(round(2 * half)), int(round(2 * half)))
+    grey = equalised_grey(cv2.resize(crop_padded(image, square), (512, 512), interpolation=cv2.INTER_AREA))
+    (false,) = detect_faces(grey, DetectorOptions(verify=False))
+    assert false.w < 512 / 4
+    (face,) = detect_faces(grey)
+    assert face.w > 512 and iou(face, Box(-64, -128, 640, 640)) > 0.7
 
 
 def test_a_turned_face_is_the_square_warp_normalised_made_when_first_used():

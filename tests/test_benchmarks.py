@@ -161,7 +161,7 @@ def test_bench_face_size_reads_faces_over_the_limit_and_refuses_the_ones_under_i
 
 
 @needs_london
-def test_bench_no_face_times_both_settings_and_loses_no_face(tmp_path):
+def test_bench_no_face_times_both_settings_loses_no_face_and_lists_the_verifications_changes(tmp_path):
     res = _run_json(tmp_path, "bench_no_face", "--repeats", "1", "--check", "--limit", "1")
     for points in ("landmarks", "contour"):
         speed = res["speed"][points]
@@ -170,12 +170,18 @@ def test_bench_no_face_times_both_settings_and_loses_no_face(tmp_path):
         assert speed["face_found"]["face (bench_core's 1024x681)"]
         assert not any(speed["face_found"][name] for name in ("brick", "grass", "gravel", "hubble", "rocket"))
         assert all(set(ms) == {"screen off", "screen on"} and min(ms.values()) > 0 for ms in speed["ms"].values())
+        # The verification drops faces, it never adds one.
+        assert all(speed["face_found_verify_off"][name] for name, found in speed["face_found"].items() if found)
     check = res["check"]
     assert list(check) == ["whole images", "rotated 25", "rotated 45", "rotated 60", "crop -0.1, 256 px",
                            "crop -0.05, 256 px", "crop 0, 256 px", "crop -0.1, 512 px", "crop -0.05, 512 px",
                            "crop 0, 512 px", "32 px face, 0.05", "40 px face, 0.05", "56 px face, 0.05",
                            "96 px face, 0.2", "128 px face, 0.2", "masked"]
     assert all(row["images"] >= 2 and row["landmarks"]["differ"] == row["contour"]["differ"] == 0 for row in check.values())
+    # The first search's faces aren't verified: no whole photo's result moves.
+    assert check["whole images"]["landmarks"]["verified"] == check["whole images"]["contour"]["verified"] == []
+    assert all(set(v) == {"image", "verify off", "verify on"} for row in check.values() for p in ("landmarks", "contour")
+               for v in row[p]["verified"])
 
 
 def test_bench_startup_times_the_commands_in_new_processes(tmp_path):

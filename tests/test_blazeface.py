@@ -140,6 +140,33 @@ def test_the_thesis_detection_has_no_fallback():
     # Nor the screen, which is the fallback's look (DetectorOptions.screens).
     assert DetectorOptions().screens and not DetectorOptions.thesis().screens
     assert not DetectorOptions(fallback=False).screens
+    # Nor the verification of the cascade's faces, which is the fallback's too.
+    assert DetectorOptions().verifies and not DetectorOptions.thesis().verifies
+    assert not DetectorOptions(fallback=False).verifies
+
+
+@pytest.mark.parametrize("path", FACES[:2], ids=lambda p: p.stem)
+def test_the_cascades_faces_are_verified_and_a_box_beside_them_is_not(path):
+    """face_score looks at a square of two box sides about a box: on the cascade's face it finds
+    the face (the 1,436 taiwanese and London photos' faces all score 0.82 or more); on a box
+    of the same size on the plain background beside the face, none."""
+    grey = equalised_grey(read_image(path))
+    face = detect_faces(grey)[0]
+    assert blazeface.face_score(grey, (face.x, face.y, face.w)) > 0.8
+    beside = (0, face.y, face.w // 2)  # half the size, at the image's left edge (the square runs off it)
+    assert blazeface.face_score(grey, beside) < blazeface.MIN_SCORE
+
+
+def test_a_face_box_running_off_the_image_is_verified_on_a_mid_grey_square():
+    """A tight crop of the face, a sixth inside the cascade's box: the box runs off every side;
+    the square is filled with mid-grey and the face is found there, where on the crop with its
+    edge pixels replicated (as the bordered search's cascade sees it) it is not."""
+    grey = equalised_grey(read_image(FIXTURES / "london_003_happy.jpg"))
+    b = detect_faces(grey)[0]
+    crop = grey[b.y + b.h // 6:b.y + b.h - b.h // 6, b.x + b.w // 6:b.x + b.w - b.w // 6]
+    assert blazeface.face_score(crop, (-(b.w // 6), -(b.h // 6), b.w)) > blazeface.MIN_SCORE
+    replicated = cv2.copyMakeBorder(crop, b.w, b.w, b.w, b.w, cv2.BORDER_REPLICATE)
+    assert blazeface.face_score(replicated, (b.w - b.w // 6, b.w - b.h // 6, b.w)) < blazeface.MIN_SCORE
 
 
 def test_the_fallback_takes_its_faces_from_the_screens_look(masked_face):
