@@ -205,10 +205,10 @@ def check(limit: int) -> dict:
             for key, image in images:
                 result = answer(recs["screen on"], image)
                 if answer(recs["screen off"], image) != result:
-                    differ.append(key)
+                    differ.append(str(key))
                 unverified = answer(recs["verify off"], image)
                 if unverified != result:
-                    verified.append({"image": key, "verify off": brief(unverified), "verify on": brief(result)})
+                    verified.append({"image": str(key), "verify off": brief(unverified), "verify on": brief(result)})
             row[points] = {"differ": len(differ), "differing": differ, "verified": verified}
         print(f"  {name:20s}{len(images):6d} images: " + ", ".join(f"{p} {row[p]['differ']} differ" for p in POINTS)
               + "; verification: " + ", ".join(f"{p} {len(row[p]['verified'])} changed" for p in POINTS), flush=True)

@@ -115,13 +115,14 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--backends", default=",".join(POINT_BACKENDS), help="comma-separated: contour,landmarks")
     ap.add_argument("--angles", default=",".join(f"{a:g}" for a in ANGLES),
-                    help="comma-separated degrees, the first the reference (0)")
+                    help="comma-separated degrees (0, the reference of 'emotion as unrotated', is run where not given)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N persons (0: all 102)")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     angles = [float(a) for a in args.angles.split(",")]
+    angles = [0.0, *(a for a in angles if a != 0.0)]  # the reference first: run() compares with angles[0]
     root = SHARED / "frl_london"
     items = frl_items(root)[: args.limit or None]
     smiling = [root / "smiling" / p.name.replace("_03.jpg", "_08.jpg") for p, _, _ in items]

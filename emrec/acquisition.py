@@ -82,8 +82,8 @@ class DetectorOptions:
         too (verified_faces). Those searches look at many more windows than the first, where the
         cascade finds false faces: in textures, on a cat, inside a face that is tilted. Faces
         of the first search aren't verified (none of the 1,436 taiwanese and frl_london photos'
-        is false; it would cost ~3 ms an image), nor faces under VERIFY_MIN_FACE px, which
-        the fallback doesn't tell from textures.
+        is false; it would cost ~3 ms an image), nor, but in a turned image, faces under
+        VERIFY_MIN_FACE px, which the fallback doesn't tell from textures.
     """
 
     scale_factor: float = 1.2
@@ -455,7 +455,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
     screen = (glance or Glance(grey, options)) if options.screens else None
     faces, retried = _search(grey, options, min_side, screen=screen)
     if retried or turned:
-        faces = verified_faces(grey, faces, options)
+        faces = verified_faces(grey, faces, options, every_size=turned)
     if not faces and screen is not None and screen.sees_no_face():
         return faces
     short = min(grey.shape[:2])
@@ -470,7 +470,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # Verified on the input, which face_score pads with mid-grey: BlazeFace doesn't see the
         # face of a tight crop in the replicated border's streaks (frl_london cut a tenth inside
         # the cascade's box: 0.0, with mid-grey 0.78).
-        found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options)
+        found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options, every_size=turned)
         if found and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w):
             faces = found
     return faces
@@ -500,16 +500,24 @@ def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least:
 VERIFY_MIN_FACE = 80
 
 
-def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions) -> list[Box]:
+def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
+                   every_size: bool = False) -> list[Box]:
     """The cascade's faces of an equalised grey image that the fallback detector finds too, where
     options.verifies: BlazeFace's face_score on a square about each face over its MIN_SCORE
-    (emrec.blazeface), or the face under VERIFY_MIN_FACE px (left alone). One network run a face."""
+    (emrec.blazeface), or the face under VERIFY_MIN_FACE px (left alone unless every_size). One
+    network run a face.
+
+    every_size in a turned image (detect_faces): the rotated search looks only where the upright
+    one found nothing, on four turned copies, and a false face dropped there is found again a
+    little smaller by the bordered search (the cat of tests/fixtures_no_face turned by -20
+    degrees: 80 px, then 78). Not upright: London's faces placed at 32 and 40 px in a VGA frame,
+    which the bordered search finds, BlazeFace scores under its threshold (2 of 204 each)."""
     if not options.verifies or not faces:
         return faces
     from . import blazeface
 
-    return [f for f in faces
-            if f.w < VERIFY_MIN_FACE or blazeface.face_score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
+    return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size)
+            or blazeface.face_score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
 
 
 def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),

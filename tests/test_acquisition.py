@@ -378,9 +378,24 @@ def test_the_verification_drops_the_false_faces_of_the_later_searches():
     (false,) = detect_faces(grey, replace(options, verify=False))
     assert false.w >= VERIFY_MIN_FACE and blazeface.face_score(grey, (false.x, false.y, false.w)) < blazeface.MIN_SCORE
     assert verified_faces(grey, [false], options) == []
+    # A box under VERIFY_MIN_FACE is left alone, where BlazeFace doesn't tell faces from textures,
+    # but in a turned image (the rotated search's, every_size).
+    small = Box(false.x, false.y, VERIFY_MIN_FACE - 1, VERIFY_MIN_FACE - 1)
+    assert verified_faces(grey, [small], options) == [small]
+    assert verified_faces(grey, [small], options, every_size=True) == []
     assert detect_faces(grey, options) == []
     with pytest.raises(StepError, match="no face"):
         Recognizer(detector=options).recognize(rocket)
+
+
+def test_the_cat_is_no_face():
+    """chelsea, the cat of the faceless photos: unverified, the default model's rotated search finds
+    a face in the image turned by -20 degrees (80 px; dropped, the bordered search finds it 78 px)
+    and answers it with an emotion; verified, no face."""
+    cat = read_image(NO_FACE / "chelsea.jpg")
+    assert Recognizer(detector=DetectorOptions(verify=False)).recognize(cat).face["rotation"]
+    with pytest.raises(StepError, match="no face"):
+        Recognizer().recognize(cat)
 
 
 def test_the_verification_lets_the_bordered_search_find_a_tight_crops_face():

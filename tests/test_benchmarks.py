@@ -69,7 +69,8 @@ def test_bench_points_measures_the_first_london_faces(tmp_path):
 
 @needs_london
 def test_bench_rotation_finds_tilted_faces_with_alignment(tmp_path):
-    res = _run_json(tmp_path, "bench_rotation", "--limit", "2", "--angles", "0,10", "--backends", "landmarks")["results"]
+    res = _run_json(tmp_path, "bench_rotation", "--limit", "2", "--angles", "10", "--backends", "landmarks")["results"]
+    assert [k for k in res["landmarks align=on"] if k != "seconds"] == ["0.0", "10.0"]  # the reference, unrotated, is run where not asked
     tilted = res["landmarks align=on"]["10.0"]
     assert tilted["n_images"] == 2 and tilted["found"] == 1.0 and tilted["mean_nme"] < 0.05
     assert tilted["n_emotion_images"] == 4 and 0.0 <= tilted["emotion_same"] <= 1.0
