@@ -467,12 +467,18 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # the windows of BORDERED_WINDOWS of it and more, and no finer retry.
         found, _ = _search(bordered, replace(options, retry=False) if faces else options, min_side,
                            int(BORDERED_WINDOWS * faces[0].w) if faces else 0)
-        # Verified on the input, which face_score pads with mid-grey: BlazeFace doesn't see the
-        # face of a tight crop in the replicated border's streaks (frl_london cut a tenth inside
-        # the cascade's box: 0.0, with mid-grey 0.78).
-        found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options, every_size=turned)
-        if found and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w):
-            faces = found
+        def replaces(found: list[Box]) -> bool:
+            return bool(found) and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w)
+
+        # Verified only where they would replace the first search's (verifying drops faces, never
+        # adds): a crop with a margin finds its face again, and ~3 ms are saved. On the input,
+        # which face_score pads with mid-grey: BlazeFace doesn't see the face of a tight crop in
+        # the replicated border's streaks (frl_london cut a tenth inside the cascade's box: 0.0,
+        # with mid-grey 0.78).
+        if replaces(found):
+            found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options, every_size=turned)
+            if replaces(found):
+                faces = found
     return faces
 
 

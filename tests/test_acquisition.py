@@ -398,21 +398,6 @@ def test_the_cat_is_no_face():
         Recognizer().recognize(cat)
 
 
-def test_the_verification_lets_the_bordered_search_find_a_tight_crops_face():
-    """A crop a tenth inside the cascade's box (bench_crops.py's margin -0.1, 512 px): the first
-    search finds nothing, its retry a false face of a fifth of the crop, which hid the face from
-    the bordered search; dropped, the bordered search finds the face (the crop's whole side)."""
-    image = read_image(FIXTURES / "london_003_neutral.jpg")
-    b = detect_faces(equalised_grey(image))[0]
-    half, cx, cy = 0.4 * b.w, b.x + b.w / 2, b.y + 0.6 * b.h
-    square = Box(int(round(cx - half)), int(round(cy - half)), int(round(2 * half)), int(round(2 * half)))
-    grey = equalised_grey(cv2.resize(crop_padded(image, square), (512, 512), interpolation=cv2.INTER_AREA))
-    (false,) = detect_faces(grey, DetectorOptions(verify=False))
-    assert false.w < 512 / 4
-    (face,) = detect_faces(grey)
-    assert face.w > 512 and iou(face, Box(-64, -128, 640, 640)) > 0.7
-
-
 def test_a_turned_face_is_the_square_warp_normalised_made_when_first_used():
     """The aligned pass warps the extended box's pixels only, and later: the same 270x300 face as
     the warp of the 1.7-side square about the face, normalised; the frame is that square."""
@@ -496,9 +481,9 @@ def test_shrink_for_detection_in_one_area_step():
     assert iou(fast, thesis) > 0.7
 
 
-def face_crop(image: np.ndarray, box: Box, margin: float) -> tuple[np.ndarray, Box]:
-    """A face crop as another detector gives one: bench_crops.py's 256 px square of (1 + 2 margin)
-    box sides about the face, and the box in the crop's pixels."""
+def face_crop(image: np.ndarray, box: Box, margin: float, side: int = 256) -> tuple[np.ndarray, Box]:
+    """A face crop as another detector gives one: bench_crops.py's square of (1 + 2 margin) box
+    sides about the face, `side` pixels, and the box in the crop's pixels."""
     import sys
 
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
@@ -506,14 +491,15 @@ def face_crop(image: np.ndarray, box: Box, margin: float) -> tuple[np.ndarray, B
         from bench_crops import crop
     finally:
         sys.path.pop(0)
-    return crop(image, box, margin)
+    return crop(image, box, margin, side)
 
 
 def test_a_face_crop_tighter_than_the_cascades_box_is_found_with_a_border():
     """Crops a tenth inside the cascade's box (as dlib's and BlazeFace's boxes are): without the
     head around it the cascade finds no face in most; where it finds none, the bordered search
-    finds the face, its box running off the crop where the whole image's box lies. (Where it
-    finds a small false face instead, there is no second search: london_003_neutral.)"""
+    finds the face, its box running off the crop where the whole image's box lies. (Where its
+    first search finds a small false face instead, there is no second search: london_003_neutral;
+    at 512 px that false face is the retry's, which is verified: the next test.)"""
     searched = 0
     for fixture in ALL_FIXTURES:
         image = read_image(fixture)
@@ -526,6 +512,19 @@ def test_a_face_crop_tighter_than_the_cascades_box_is_found_with_a_border():
         assert len(found) == 1 and iou(found[0], expected) > 0.65, fixture.name
         assert found[0].x < 0 and found[0].y < 0
     assert searched >= 5
+
+
+def test_the_verification_lets_the_bordered_search_find_a_tight_crops_face():
+    """A crop a tenth inside the cascade's box (bench_crops.py's margin -0.1, 512 px): the first
+    search finds nothing, its retry a false face of a fifth of the crop, which hid the face from
+    the bordered search; dropped, the bordered search finds the face (the crop's whole side)."""
+    image = read_image(FIXTURES / "london_003_neutral.jpg")
+    crop, expected = face_crop(image, detect_faces(equalised_grey(image))[0], -0.1, 512)
+    grey = equalised_grey(crop)
+    (false,) = detect_faces(grey, DetectorOptions(verify=False))
+    assert false.w < 512 / 4
+    (face,) = detect_faces(grey)
+    assert face.w > 512 and iou(face, expected) > 0.7
 
 
 def test_a_crop_to_the_cascades_own_box_is_found_whole_not_as_its_inner_face():
