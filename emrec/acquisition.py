@@ -467,6 +467,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # the windows of BORDERED_WINDOWS of it and more, and no finer retry.
         found, _ = _search(bordered, replace(options, retry=False) if faces else options, min_side,
                            int(BORDERED_WINDOWS * faces[0].w) if faces else 0)
+
         def replaces(found: list[Box]) -> bool:
             return bool(found) and (not faces or found[0].w >= FACE_CROP_GROWTH * faces[0].w)
 
