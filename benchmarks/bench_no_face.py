@@ -75,6 +75,11 @@ def pair(points: str, detector: DetectorOptions = DetectorOptions()) -> dict[str
             "screen on": Recognizer(model, detector=replace(detector, screen=True)).warm_up()}
 
 
+def unverified(points: str, detector: DetectorOptions = DetectorOptions()) -> Recognizer:
+    """The backend's shipped model with the verification of the cascade's faces off."""
+    return Recognizer(default_model_path(points), detector=replace(detector, verify=False)).warm_up()
+
+
 def answer(rec: Recognizer, image) -> dict | str:
     """The result without its times, or the error's text."""
     try:
@@ -108,9 +113,8 @@ def speed(repeats: int, min_face: float) -> dict:
         recs = pair(points, DetectorOptions(min_face_fraction=min_face))
         ms = timed(recs, images, repeats)
         found = {name: not isinstance(answer(recs["screen on"], image), str) for name, image in images.items()}
-        unverified = Recognizer(default_model_path(points),
-                                detector=DetectorOptions(min_face_fraction=min_face, verify=False)).warm_up()
-        found_unverified = {name: not isinstance(answer(unverified, image), str) for name, image in images.items()}
+        verify_off = unverified(points, DetectorOptions(min_face_fraction=min_face))
+        found_unverified = {name: not isinstance(answer(verify_off, image), str) for name, image in images.items()}
         print(f"\n== {default_model_path(points).name}, smallest face {min_face:g}: ms per image, median of {repeats} ==")
         print(f"  {'image':32s}{'shape':>12s}{'screen off':>12s}{'screen on':>12s}{'ratio':>8s}  face found (verify off)")
         for name, image in images.items():
@@ -195,9 +199,7 @@ def check(limit: int) -> dict:
     for name, detector, images in check_sets(limit):
         images = list(images)
         if detector not in made:
-            made[detector] = {points: {**pair(points, detector),
-                                       "verify off": Recognizer(default_model_path(points),
-                                                                detector=replace(detector, verify=False)).warm_up()}
+            made[detector] = {points: {**pair(points, detector), "verify off": unverified(points, detector)}
                               for points in POINTS}
         row = {"images": len(images)}
         for points, recs in made[detector].items():
@@ -206,9 +208,9 @@ def check(limit: int) -> dict:
                 result = answer(recs["screen on"], image)
                 if answer(recs["screen off"], image) != result:
                     differ.append(str(key))
-                unverified = answer(recs["verify off"], image)
-                if unverified != result:
-                    verified.append({"image": str(key), "verify off": brief(unverified), "verify on": brief(result)})
+                off = answer(recs["verify off"], image)
+                if off != result:
+                    verified.append({"image": str(key), "verify off": brief(off), "verify on": brief(result)})
             row[points] = {"differ": len(differ), "differing": differ, "verified": verified}
         print(f"  {name:20s}{len(images):6d} images: " + ", ".join(f"{p} {row[p]['differ']} differ" for p in POINTS)
               + "; verification: " + ", ".join(f"{p} {len(row[p]['verified'])} changed" for p in POINTS), flush=True)

@@ -597,18 +597,22 @@ def extend_to_chin(box: Box, extension: float = CHIN_EXTENSION) -> Box:
     return Box(box.x, box.y, box.w, int(round(box.h * (1.0 + extension))))
 
 
-def crop_padded(image: np.ndarray, box: Box) -> np.ndarray:
-    """The box's pixels; parts outside the image are filled by replicating the border.
+def crop_padded(image: np.ndarray, box: Box, fill: int | None = None) -> np.ndarray:
+    """The box's pixels; parts outside the image are filled by replicating the border, or with
+    the grey level `fill` where given (all of the box where it misses the image).
 
     Cropped portraits (taiwanese, passport photos) end at the chin: padding keeps the face's
     proportions the same as in a wider photo, where clipping would stretch it.
     """
     h, w = image.shape[:2]
     x0, y0, x1, y1 = box.x, box.y, box.x + box.w, box.y + box.h
+    if fill is not None and (x1 <= 0 or y1 <= 0 or x0 >= w or y0 >= h):
+        return np.full((box.h, box.w, *image.shape[2:]), fill, image.dtype)
     pad = (max(0, -y0), max(0, y1 - h), max(0, -x0), max(0, x1 - w))
     crop = image[max(0, y0) : min(h, y1), max(0, x0) : min(w, x1)]
     if any(pad):
-        crop = cv2.copyMakeBorder(crop, *pad, cv2.BORDER_REPLICATE)
+        crop = (cv2.copyMakeBorder(crop, *pad, cv2.BORDER_REPLICATE) if fill is None
+                else cv2.copyMakeBorder(crop, *pad, cv2.BORDER_CONSTANT, value=fill))
     return crop
 
 

@@ -33,7 +33,7 @@ import cv2
 import numpy as np
 
 from . import litert
-from .acquisition import area_shrink
+from .acquisition import Box, area_shrink, crop_padded
 
 MODEL_FILE = "face_detection_short_range.tflite"
 #: Side of the network's square input, pixels.
@@ -274,10 +274,6 @@ def face_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
     x, y, side = box
     square = int(round(VERIFY_SQUARE * side))
     x0, y0 = int(round(x + (side - square) / 2)), int(round(y + (side - square) / 2))
-    h, w = grey.shape[:2]
-    pad = max(0, -x0, -y0, x0 + square - w, y0 + square - h)
-    if pad:
-        grey = cv2.copyMakeBorder(grey, pad, pad, pad, pad, cv2.BORDER_CONSTANT, value=128)
-    near = [d.score for d in detect(grey[y0 + pad:y0 + pad + square, x0 + pad:x0 + pad + square])
-            if (np.abs(d.corners.mean(axis=0) - square / 2) < side / 2).all()]
+    window = crop_padded(grey, Box(x0, y0, square, square), fill=128)
+    near = [d.score for d in detect(window) if (np.abs(d.corners.mean(axis=0) - square / 2) < side / 2).all()]
     return max(near, default=0.0)

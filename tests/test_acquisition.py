@@ -218,6 +218,14 @@ def test_crop_padded_replicates_the_border_above_and_left():
     assert (crop[:7, :5] == img[0, 0]).all()
 
 
+def test_crop_padded_with_a_fill_pads_with_that_grey_and_fills_a_box_off_the_image():
+    img = np.random.default_rng(3).integers(0, 256, (40, 50), dtype=np.uint8)
+    crop = crop_padded(img, Box(-5, 30, 20, 20), fill=128)
+    np.testing.assert_array_equal(crop[:10, 5:], img[30:40, 0:15])
+    assert (crop[:, :5] == 128).all() and (crop[10:] == 128).all()
+    assert (crop_padded(img, Box(-30, 5, 20, 20), fill=128) == 128).all()  # wholly left of the image
+
+
 def test_crop_padded_on_all_sides():
     img = np.arange(12, dtype=np.uint8).reshape(3, 4)
     crop = crop_padded(img, Box(-2, -1, 8, 5))
@@ -355,13 +363,18 @@ def test_the_screen_does_not_trust_the_look_for_small_faces():
     assert find_faces(grey, DetectorOptions(), glance=glance) == find_faces(grey, DetectorOptions(screen=False))
 
 
+def grass_and_rocket() -> tuple[np.ndarray, np.ndarray]:
+    """Two of the faceless photos enlarged twice, where the cascade's later searches find false faces."""
+    return tuple(cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
+
+
 def test_the_screen_drops_the_false_faces_of_the_later_searches():
     """Enlarged twice and searched down to 0.1 of the shorter side: without the screen the
     cascade's retry finds a "face" in grass and the default recogniser's rotated search one in
     a rocket launch, then answered with an emotion; the fallback detector sees no face in
     either, and with the screen they have none."""
     options = DetectorOptions(min_face_fraction=0.1, verify=False)
-    grass, rocket = (cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
+    grass, rocket = grass_and_rocket()
     assert detect_faces(equalised_grey(grass), replace(options, screen=False))
     assert not detect_faces(equalised_grey(grass), options)
     assert Recognizer(detector=replace(options, screen=False)).recognize(rocket).face["rotation"] != 0.0
@@ -373,7 +386,7 @@ def test_the_verification_drops_the_false_faces_of_the_later_searches():
     """The same two photos without the screen: the fallback detector, looking at each false face
     of the retry and of the rotated search, finds no face there, so the cascade's are dropped."""
     options = DetectorOptions(min_face_fraction=0.1, screen=False)
-    grass, rocket = (cv2.resize(read_image(NO_FACE / f"{name}.jpg"), None, fx=2, fy=2) for name in ("grass", "rocket"))
+    grass, rocket = grass_and_rocket()
     grey = equalised_grey(grass)
     (false,) = detect_faces(grey, replace(options, verify=False))
     assert false.w >= VERIFY_MIN_FACE and blazeface.face_score(grey, (false.x, false.y, false.w)) < blazeface.MIN_SCORE
