@@ -29,8 +29,14 @@ verification (DetectorOptions.verify, on by default with the fallback) the casca
 searches after the first (its retry, the bordered search, the rotated searches) are kept only
 where the fallback detector finds the face too. Each image is recognised with it off as well, and
 every result it changes is listed with both, to look at: a false face dropped, a false face
-replaced by the true one a later search finds, or a face lost. About 50 minutes; --limit N takes
-the first N images of each set.
+replaced by the true one a later search finds, or a face lost.
+
+Turned faces (--check, the same sets): with DetectorOptions.upright (on by default with the
+fallback) the fallback's faces turned by more than 25 degrees are turned upright, and a verified
+face must be the right way up. Each image is recognised with it off as well, and every result
+it changes is listed with both (benchmarks/bench_rotation.py measures what it is for, on faces
+turned by 90-180 degrees). About 65 minutes for all three comparisons (--compare picks some);
+--limit N takes the first N images of each set.
 """
 
 from __future__ import annotations
@@ -78,6 +84,10 @@ def pair(points: str, detector: DetectorOptions = DetectorOptions()) -> dict[str
 def unverified(points: str, detector: DetectorOptions = DetectorOptions()) -> Recognizer:
     """The backend's shipped model with the verification of the cascade's faces off."""
     return Recognizer(default_model_path(points), detector=replace(detector, verify=False)).warm_up()
+
+
+#: What --check compares the default with: the setting turned off, and the key of its list.
+COMPARISONS = {"screen": "screen off", "verify": "verify off", "upright": "upright off"}
 
 
 def answer(rec: Recognizer, image) -> dict | str:
@@ -188,37 +198,51 @@ def brief(answer: dict | str) -> str:
             + (f" turned {face['rotation']:g}" if face["rotation"] else "") + f", {len(answer['faces'])} in all")
 
 
-def check(limit: int) -> dict:
-    """Per set and model: the images whose result differs with the screen off (faces lost), and
-    those whose result differs with the verification off (DetectorOptions.verify: each with both
-    results, to look at)."""
+def check(limit: int, compare: tuple[str, ...] = tuple(COMPARISONS)) -> dict:
+    """Per set and model: with "screen" in `compare`, the images whose result differs with the
+    screen off (faces lost: "differ", "differing"); with "verify" those whose result differs with
+    the verification off (DetectorOptions.verify: "verified", each with both results, to look
+    at); with "upright", with DetectorOptions.upright off ("upright", the same way)."""
     out = {}
-    print("\n== faces lost: images whose result differs with the screen on (of the images, both models);"
-          " results the verification changes ==")
+    print(f"\n== {', '.join(compare)}: results that differ with each turned off (of the images, both models) ==")
     made: dict[DetectorOptions, dict] = {}  # the recognisers of each detector, loaded once
     for name, detector, images in check_sets(limit):
         images = list(images)
         if detector not in made:
-            made[detector] = {points: {**pair(points, detector), "verify off": unverified(points, detector)}
+            made[detector] = {points: {"screen on": Recognizer(default_model_path(points), detector=detector).warm_up(),
+                                       **{COMPARISONS[c]: Recognizer(default_model_path(points),
+                                                                     detector=replace(detector, **{c: False})).warm_up()
+                                          for c in compare}}
                               for points in POINTS}
         row = {"images": len(images)}
         for points, recs in made[detector].items():
-            differ, verified = [], []
+            changed: dict[str, list] = {c: [] for c in compare}
             for key, image in images:
                 result = answer(recs["screen on"], image)
-                if answer(recs["screen off"], image) != result:
-                    differ.append(str(key))
-                off = answer(recs["verify off"], image)
-                if off != result:
-                    verified.append({"image": str(key), "verify off": brief(off), "verify on": brief(result)})
-            row[points] = {"differ": len(differ), "differing": differ, "verified": verified}
-        print(f"  {name:20s}{len(images):6d} images: " + ", ".join(f"{p} {row[p]['differ']} differ" for p in POINTS)
-              + "; verification: " + ", ".join(f"{p} {len(row[p]['verified'])} changed" for p in POINTS), flush=True)
-        for points in POINTS:
-            for v in row[points]["verified"]:
-                print(f"      {points} {v['image']}: {v['verify off']}  ->  {v['verify on']}")
+                for c in compare:
+                    off = answer(recs[COMPARISONS[c]], image)
+                    if off != result:
+                        changed[c].append({"image": str(key), f"{c} off": brief(off), f"{c} on": brief(result)})
+            row[points] = {}
+            if "screen" in compare:
+                row[points].update(differ=len(changed["screen"]), differing=[v["image"] for v in changed["screen"]])
+            if "verify" in compare:
+                row[points]["verified"] = changed["verify"]
+            if "upright" in compare:
+                row[points]["upright"] = changed["upright"]
+        print(f"  {name:20s}{len(images):6d} images: "
+              + "; ".join(f"{c}: " + ", ".join(f"{p} {len(_changes(row[p], c))} changed" for p in POINTS) for c in compare),
+              flush=True)
+        for c in (c for c in compare if c != "screen"):  # the screen's lists are long and alike: counted only
+            for points in POINTS:
+                for v in _changes(row[points], c):
+                    print(f"      {c}: {points} {v['image']}: {v[c + ' off']}  ->  {v[c + ' on']}")
         out[name] = row
     return out
+
+
+def _changes(row: dict, comparison: str) -> list:
+    return {"screen": row.get("differing"), "verify": row.get("verified"), "upright": row.get("upright")}[comparison]
 
 
 def main() -> int:
@@ -227,15 +251,18 @@ def main() -> int:
     ap.add_argument("--min-face", type=float, default=0.2, help="smallest face searched, share of the shorter side")
     ap.add_argument("--check", action="store_true", help="also compare every result with the screen off and on")
     ap.add_argument("--limit", type=int, default=0, help="with --check: the first N images of each set (0: all)")
+    ap.add_argument("--compare", default=",".join(COMPARISONS),
+                    help=f"with --check: comma-separated, of {', '.join(COMPARISONS)}: the settings turned off to compare")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
-    if args.repeats < 1 or args.limit < 0 or not 0 < args.min_face <= 1:
-        ap.error("--repeats must be 1 or more, --limit 0 or more, --min-face in (0, 1]")
+    compare = tuple(c for c in args.compare.split(",") if c)
+    if args.repeats < 1 or args.limit < 0 or not 0 < args.min_face <= 1 or not compare or set(compare) - set(COMPARISONS):
+        ap.error(f"--repeats must be 1 or more, --limit 0 or more, --min-face in (0, 1], --compare of {', '.join(COMPARISONS)}")
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     out = {"speed": speed(args.repeats, args.min_face)}
     if args.check:
-        out["check"] = check(args.limit)
+        out["check"] = check(args.limit, compare)
     if args.json:
         write_text_atomically(args.json, json.dumps(out, indent=1))
     return 0

@@ -84,6 +84,12 @@ class DetectorOptions:
         of the first search aren't verified (none of the 1,436 taiwanese and frl_london photos'
         is false; it would cost ~3 ms an image), nor, but in a turned image, faces under
         VERIFY_MIN_FACE px, which the fallback doesn't tell from textures.
+    upright : with the fallback on, each face it finds is looked at in four quarter turns
+        (emrec.blazeface.upright): its keypoints follow a face's roll only to about 90 degrees,
+        and an upside-down face is found with them laid out as an upright face's. A face turned
+        by more than TURN_MIN_DEGREES is then normalised from the input turned upright about it
+        (Face.turns): a photo on its side, upside down, a person lying down. Every face the
+        cascade finds is upright to about that already. ~8 ms a fallback face.
     """
 
     scale_factor: float = 1.2
@@ -96,6 +102,7 @@ class DetectorOptions:
     crop_border: float = 0.25
     screen: bool = True
     verify: bool = True
+    upright: bool = True
 
     def __post_init__(self):
         check_min_face(self.min_face_fraction)
@@ -113,7 +120,7 @@ class DetectorOptions:
         1,283 against 7) in about half the time, at 20% scale steps on a shrunken image.
         """
         return cls(scale_factor=1.1, min_neighbors=3, detection_min_px=None, fallback=False, crop_border=0.0,
-                   screen=False, verify=False)
+                   screen=False, verify=False, upright=False)
 
     @property
     def screens(self) -> bool:
@@ -124,6 +131,11 @@ class DetectorOptions:
     def verifies(self) -> bool:
         """The fallback detector verifies the cascade's faces of the further searches."""
         return self.verify and self.fallback
+
+    @property
+    def turns_upright(self) -> bool:
+        """The fallback detector's faces are turned upright where they are turned (Face.turns)."""
+        return self.upright and self.fallback
 
 
 def check_min_face(fraction: float) -> float:
@@ -190,6 +202,9 @@ class Face:
     detectors : the detector that found each of faces: "haar" (the thesis's cascade), "blazeface"
         (the fallback, DetectorOptions.fallback; beside the cascade with both_detectors) or "given"
         (a box passed to acquire_face); empty: all the cascade's. found_by is the face's own.
+    turns : the degrees each of faces is turned by in the frame, where the fallback detector
+        found it turned further than TURN_MIN_DEGREES (DetectorOptions.upright), else 0; empty:
+        none. The Recognizer normalises such a face from the input turned upright (turn_of).
     input_greys : the input's grey and equalised grey images (for a second, aligned pass).
     grey and frame may be given as zero-argument functions: they are made on first use
     (_Deferred). dataclasses.replace reads every field, and so makes them.
@@ -204,6 +219,7 @@ class Face:
     frame_to_input: np.ndarray | None = None
     detected: tuple[Box, ...] = ()
     detectors: tuple[str, ...] = ()
+    turns: tuple[float, ...] = ()
     input_greys: tuple[np.ndarray, np.ndarray] | None = field(default=None, repr=False)
 
     def __getstate__(self) -> dict:
@@ -214,6 +230,10 @@ class Face:
     def detector_of(self, box: Box) -> str:
         """Which detector found `box`, one of faces (Face.detectors)."""
         return self.detectors[self.faces.index(box)] if self.detectors else "haar"
+
+    def turn_of(self, box: Box) -> float:
+        """The degrees `box`, one of faces, is turned by in the frame (Face.turns)."""
+        return self.turns[self.faces.index(box)] if self.turns else 0.0
 
     @property
     def found_by(self) -> str:
@@ -511,8 +531,9 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
                    every_size: bool = False) -> list[Box]:
     """The cascade's faces of an equalised grey image that the fallback detector finds too, where
     options.verifies: BlazeFace's face_score on a square about each face over its MIN_SCORE
-    (emrec.blazeface), or the face under VERIFY_MIN_FACE px (left alone unless every_size). One
-    network run a face.
+    (emrec.blazeface; with options.upright its upright_score, the face the right way up), or
+    the face under VERIFY_MIN_FACE px (left alone unless every_size). One network run a face
+    (four where it scores over MIN_SCORE and options.upright).
 
     every_size in a turned image (detect_faces): the rotated search looks only where the upright
     one found nothing, on four turned copies, and a false face dropped there is found again a
@@ -523,8 +544,17 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
         return faces
     from . import blazeface
 
+    # With options.upright, a face must also be the right way up (upright_score): the cascade
+    # finds faces in a turned face, the wrong way up, that BlazeFace sees a face in all the same.
+    score = blazeface.upright_score if options.turns_upright else blazeface.face_score
     return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size)
-            or blazeface.face_score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
+            or score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
+
+
+#: The fallback's faces turned by more than this many degrees are turned upright (Face.turns):
+#: the Haar cascade finds faces tilted up to about 25 degrees (section 6.2.2), and every later
+#: step was measured on such faces; the alignment levels what tilt is left.
+TURN_MIN_DEGREES = 25.0
 
 
 def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
@@ -532,9 +562,30 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
     """BlazeFace's faces as the Haar cascade's boxes (emrec.blazeface), input pixels, largest
     first; none smaller than the cascade would have searched (options.min_face_fraction).
     glance : the look at this image already taken, if any."""
+    return [box for box, _ in fallback_found(grey, options, glance)]
+
+
+def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
+                   glance: Glance | None = None) -> list[tuple[Box, float]]:
+    """fallback_faces, each with the degrees it is turned by (Face.turns): with options.upright,
+    its roll where its detection seen the right way up (emrec.blazeface.upright) is turned by
+    more than TURN_MIN_DEGREES, else 0; the box from that detection's keypoints."""
     glance = glance or Glance(grey, options)
-    boxes = [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in glance.detections)]
-    return sorted((b for b in boxes if b.w >= glance.min_side), key=lambda b: b.area, reverse=True)
+    found = []
+    for d in glance.detections:
+        if d.haar_box()[2] < glance.min_side:
+            continue
+        turn = 0.0
+        if options.turns_upright:
+            from . import blazeface
+
+            d = blazeface.upright(grey, d)[0]
+            roll = blazeface.roll(d.keypoints)
+            turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
+        x, y, side = d.haar_box()
+        if side >= glance.min_side:
+            found.append((Box(x, y, side, side), turn))
+    return sorted(found, key=lambda bt: bt[0].area, reverse=True)
 
 
 #: find_faces's searches: the cascade then the fallback where DetectorOptions.fallback is on, or one of them.
@@ -542,9 +593,11 @@ SEARCHES = ("both", "cascade", "fallback")
 
 
 def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), search: str = "both",
-               glance: Glance | None = None, turned: bool = False) -> tuple[list[Box], tuple[str, ...]]:
-    """The faces of an equalised grey image, largest first, and the detector of each ("haar" or
-    "blazeface", Face.detectors). search "both": the cascade, then where it finds none and
+               glance: Glance | None = None, turned: bool = False
+               ) -> tuple[list[Box], tuple[str, ...], tuple[float, ...]]:
+    """The faces of an equalised grey image, largest first, the detector of each ("haar" or
+    "blazeface", Face.detectors) and the degrees each is turned by (Face.turns: the cascade's
+    faces 0). search "both": the cascade, then where it finds none and
     options.fallback is on, the fallback; "cascade": no fallback where the cascade finds none
     (the Recognizer's rotated search tries the cascade at every tilt before the fallback);
     "fallback": the fallback alone. With options.both_detectors, where the cascade finds faces
@@ -557,14 +610,14 @@ def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), s
     if search != "fallback":
         faces = detect_faces(grey, options, glance, turned)
         if faces and options.both_detectors:
-            others = [b for b in fallback_faces(grey, options, glance) if not any(_overlap(b, f) for f in faces)]
-            found = sorted([(f, "haar") for f in faces] + [(b, "blazeface") for b in others],
-                           key=lambda fd: fd[0].area, reverse=True)
-            return [f for f, _ in found], tuple(d for _, d in found)
+            others = [(b, "blazeface", t) for b, t in fallback_found(grey, options, glance)
+                      if not any(_overlap(b, f) for f in faces)]
+            found = sorted([(f, "haar", 0.0) for f in faces] + others, key=lambda fdt: fdt[0].area, reverse=True)
+            return [f for f, _, _ in found], tuple(d for _, d, _ in found), tuple(t for _, _, t in found)
         if faces or search == "cascade" or not options.fallback:
-            return faces, ("haar",) * len(faces)
-    faces = fallback_faces(grey, options, glance)
-    return faces, ("blazeface",) * len(faces)
+            return faces, ("haar",) * len(faces), (0.0,) * len(faces)
+    found = fallback_found(grey, options, glance)
+    return [b for b, _ in found], ("blazeface",) * len(found), tuple(t for _, t in found)
 
 
 def _overlap(a: Box, b: Box) -> bool:
@@ -695,10 +748,10 @@ def acquire_face(
     if box is None:
         if rotation and glance is not None:
             raise ValueError("a glance is of the upright input: a rotated search takes its own")
-        faces, detectors = find_faces(grey, options, search, glance, turned=bool(rotation))
+        faces, detectors, turns = find_faces(grey, options, search, glance, turned=bool(rotation))
         box = closest_face(faces)
     else:
-        faces, detectors = [box], (found_by,)
+        faces, detectors, turns = [box], (found_by,), ()
     extended = extend_to_chin(box)
     check_normalisable(extended)
     if face_grey is None:
@@ -708,7 +761,7 @@ def acquire_face(
         detected = tuple(_input_box(frame_to_input, f) for f in faces)
     return Face(box=box, extended_box=extended, faces=tuple(faces), grey=face_grey, frame=frame,
                 rotation=float(rotation), frame_to_input=frame_to_input, detected=tuple(detected),
-                detectors=tuple(detectors), input_greys=greys)
+                detectors=tuple(detectors), turns=tuple(turns) if any(turns) else (), input_greys=greys)
 
 
 def _warp_later(image: np.ndarray, to_frame: np.ndarray, size: tuple[int, int]) -> Callable[[], np.ndarray]:

@@ -271,9 +271,112 @@ def face_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
     VERIFY_SQUARE box sides about the box's centre (mid-grey where the square runs off the image,
     as the screen's bordered look, emrec.acquisition.Glance); 0 where it detects none there.
     emrec.acquisition verifies the cascade's faces so (DetectorOptions.verify)."""
-    x, y, side = box
-    square = int(round(VERIFY_SQUARE * side))
-    x0, y0 = int(round(x + (side - square) / 2)), int(round(y + (side - square) / 2))
-    window = crop_padded(grey, Box(x0, y0, square, square), fill=128)
-    near = [d.score for d in detect(window) if (np.abs(d.corners.mean(axis=0) - square / 2) < side / 2).all()]
-    return max(near, default=0.0)
+    about = _Surroundings.of(grey, box)
+    seen = about.centred(0)
+    return seen.score if seen else 0.0
+
+
+def upright_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
+    """face_score, but 0 where the face is not the right way up: where its keypoints say it is
+    turned by more than UPRIGHT_MAX_ROLL, or where the box's surroundings turned by a quarter
+    turn, or upside down, hold a face BlazeFace is TURN_MARGIN more confident of (QUARTER_TURNS).
+    The cascade finds faces in turned faces (a face on its side searched turned by 40 degrees,
+    one turned by 135 degrees: false faces, or the face the wrong way up) that the unturned look
+    alone confirms."""
+    about = _Surroundings.of(grey, box)
+    seen = about.centred(0)
+    if seen is None or abs(roll(seen.keypoints)) > UPRIGHT_MAX_ROLL:
+        return 0.0
+    turned = (about.centred(turn) for turn in QUARTER_TURNS[1:])
+    return 0.0 if any(t is not None and t.score > seen.score + TURN_MARGIN for t in turned) else seen.score
+
+
+#: BlazeFace's keypoints follow a face's roll to about 90 degrees either way and no further: an
+#: upside-down frl_london face is scored 0.81 with its keypoints laid out as an upright face's
+#: (the eye line level, the "mouth" below the "eyes"), and one turned by 135 degrees read as
+#: turned by 22 (exploration, twenty-second session). So the face is looked at in all four
+#: quarter turns and the turn it is most confidently a face in gives the orientation.
+QUARTER_TURNS = (0, 1, 2, 3)
+#: A quarter turn is taken for the face's orientation only where BlazeFace scores it this much
+#: over the unturned look. Of frl_london's 204 faces (exploration, twenty-second session): turned
+#: by 90, -90 and 180 degrees, 189, 191 and 199 score so much more turned back upright; upright,
+#: none scores a turned look higher at all, but a masked upright face (bench_occlusion's mask)
+#: is hardly more of a face to it one way up than the other: upside down up to 0.109 higher.
+TURN_MARGIN = 0.12
+#: upright_score's largest roll of a face, degrees: the cascade finds faces turned by up to about
+#: 25 (section 6.2.2), BlazeFace's keypoints put a face's roll within about 10 of the truth.
+UPRIGHT_MAX_ROLL = 45.0
+
+
+def roll(keypoints: np.ndarray) -> float:
+    """Degrees a face is turned by, counter-clockwise on screen (the rotation that levels it, as
+    emrec.acquisition.acquire_face's), from its eye keypoints (the person's right eye first):
+    the angle of its eye line, in (-180, 180]."""
+    d = keypoints[1] - keypoints[0]
+    return float(np.degrees(np.arctan2(d[1], d[0])))
+
+
+def upright(grey: np.ndarray, detection: Detection) -> tuple[Detection, int]:
+    """The detection as BlazeFace sees it in the quarter turn of its surroundings it scores
+    highest (QUARTER_TURNS), in the input's pixels, and that quarter turn (0-3, counter-clockwise).
+
+    Looks at the square about its Haar box that face_score looks at, turned by each quarter; a
+    detection centred in it is the face. A turn is taken only where it scores TURN_MARGIN over
+    the unturned look; else the detection is returned as given (its keypoints from the look that
+    found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
+    """
+    about = _Surroundings.of(grey, detection.haar_box())
+    unturned = about.centred(0)
+    best, best_turn, best_score = detection, 0, (unturned.score if unturned else 0.0) + TURN_MARGIN
+    for turn in QUARTER_TURNS[1:]:
+        seen = about.centred(turn)
+        if seen is not None and seen.score > best_score:
+            best, best_turn, best_score = about.unturned(seen, turn), turn, seen.score
+    return best, best_turn
+
+
+@dataclass(frozen=True)
+class _Surroundings:
+    """The square of VERIFY_SQUARE box sides about a Haar box, shrunk to the network's input once
+    (each quarter turn's input is then the same pixels turned): `small`, its top left corner
+    (x0, y0) in the image, input pixels per `small` pixel, and how far from its centre a
+    detection's centre may lie (half the box's side, in `small` pixels)."""
+
+    small: np.ndarray
+    x0: int
+    y0: int
+    scale: float
+    reach: float
+
+    @classmethod
+    def of(cls, grey: np.ndarray, box: tuple[int, int, int]) -> "_Surroundings":
+        x, y, side = box
+        square = int(round(VERIFY_SQUARE * side))
+        x0, y0 = int(round(x + (side - square) / 2)), int(round(y + (side - square) / 2))
+        window = crop_padded(grey, Box(x0, y0, square, square), fill=128)
+        scale = square / INPUT_SIZE
+        return cls(area_shrink(window, (INPUT_SIZE, INPUT_SIZE)), x0, y0, scale, side / scale / 2)
+
+    def centred(self, turn: int) -> Detection | None:
+        """The most confident detection centred in the square turned by `turn` quarter turns
+        (counter-clockwise), in the turned square's pixels; None where there is none."""
+        view = np.ascontiguousarray(np.rot90(self.small, turn))
+        near = [d for d in detect(view) if (np.abs(d.corners.mean(axis=0) - INPUT_SIZE / 2) < self.reach).all()]
+        return near[0] if near else None
+
+    def unturned(self, seen: Detection, turn: int) -> Detection:
+        """A detection of the square turned by `turn` in the image's pixels."""
+        def back(points: np.ndarray) -> np.ndarray:
+            return _unturned(points, INPUT_SIZE, turn) * self.scale + (self.x0, self.y0)
+
+        corners = back(seen.corners)
+        return Detection(np.vstack([corners.min(axis=0), corners.max(axis=0)]), back(seen.keypoints), seen.score)
+
+
+def _unturned(points: np.ndarray, side: int, turns: int) -> np.ndarray:
+    """Points of a square of `side` pixels turned by np.rot90 `turns` times (counter-clockwise)
+    back in the unturned square's pixels: each quarter turn undone, (x', y') -> (side - y', x')."""
+    pts = np.asarray(points, np.float64).reshape(-1, 2)
+    for _ in range(turns % 4):
+        pts = np.column_stack([side - pts[:, 1], pts[:, 0]])
+    return pts

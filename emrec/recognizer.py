@@ -45,6 +45,10 @@ DEFAULT_POINTS = "landmarks"
 ALIGN_MIN_DEGREES = 3.0
 #: Rotations tried, with alignment on, where no face is found upright.
 SEARCH_ROTATIONS = (-20.0, 20.0, -40.0, 40.0)
+#: A face the cascade finds where the fallback found one turned (Recognizer._upright) is the same
+#: face where their sides differ by less than this factor: the cascade's 1.2 scale steps, and the
+#: fallback's box from keypoints within 6% of the cascade's (emrec.blazeface.SIDE_PER_EYES).
+UPRIGHT_SIDE_RATIO = 1.3
 
 
 def default_model_path(points: str | None = None) -> Path:
@@ -355,7 +359,7 @@ class Recognizer:
         timings: dict[str, float] = {}
         t = time.perf_counter()
         detection = first.detection
-        face = self._acquire_turned(first.image, detection, box, detection.rotation, detected=detection.detected)
+        face = self._upright(first.image, detection, box)
         timings["face_acquisition"] = _ms(t)
         face, contours, points, landmarks = self._features(first.image, face, timings)
         parameters = self._parameters(face, points, contours, landmarks, timings)
@@ -422,14 +426,17 @@ class Recognizer:
                 greys: tuple[np.ndarray, np.ndarray] | None = None, search: str = "both",
                 glance: Glance | None = None, detector: DetectorOptions | None = None):
         """Face acquisition (with `detector`, default the Recognizer's), then _features: (face,
-        contours, points, landmarks or None, the detection's Face)."""
+        contours, points, landmarks or None, the detection's Face). A face the fallback detector
+        found turned (Face.turns: on its side, upside down) is normalised from the input turned
+        upright about it."""
         t = time.perf_counter()
         try:
             detection = acquire_face(img, detector or self.detector, rotation=rotation, greys=greys, search=search,
                                      glance=glance)
+            face = self._upright(img, detection, detection.box) if detection.turn_of(detection.box) else detection
         finally:  # a rotation of the search that finds no face is acquisition time too
             timings["face_acquisition"] = timings.get("face_acquisition", 0.0) + _ms(t)
-        return (*self._features(img, detection, timings), detection)
+        return (*self._features(img, face, timings), detection)
 
     def _features(self, img: np.ndarray, face: Face, timings: dict):
         """Contours and the feature points of the selected backend on an acquired face, with the
@@ -507,6 +514,29 @@ class Recognizer:
         # detected passed on rather than by dataclasses.replace, which would make the deferred
         # fields of the Face (its frame, which nothing reads here; acquire_face).
         return self._acquire_turned(img, face, face.box, angle, detected=face.detected)
+
+    def _upright(self, img: np.ndarray, detection: Face, box: Box) -> Face:
+        """The face of `box`, one of detection.faces, normalised as found (_acquire_turned), and
+        where the fallback detector found it turned (Face.turns), from the input turned upright
+        about it: there the Haar cascade searches again, and its face is taken where it is the
+        same face (its box holds the fallback box's centre and is within UPRIGHT_SIDE_RATIO of
+        its side), the box every later step was measured on; else the fallback's box."""
+        turn = detection.turn_of(box)
+        rotation = detection.rotation + turn
+        if not turn:
+            return self._acquire_turned(img, detection, box, rotation, detected=detection.detected)
+        centre = detection.box_corners(box).mean(axis=0)
+        try:
+            again = acquire_face(img, self.detector, rotation=rotation, centre=(float(centre[0]), float(centre[1])),
+                                 greys=detection.input_greys, detected=detection.detected, search="cascade")
+        except StepError:
+            again = None
+        if again is not None:
+            (cx, cy), b = again.input_to_frame(centre)[0], again.box
+            if (b.x <= cx <= b.x + b.w and b.y <= cy <= b.y + b.h
+                    and 1 / UPRIGHT_SIDE_RATIO <= b.w / box.w <= UPRIGHT_SIDE_RATIO):
+                return again
+        return self._acquire_turned(img, detection, box, rotation, detected=detection.detected)
 
     def _acquire_turned(self, img: np.ndarray, frame_face: Face, box: Box, rotation: float,
                         detected: tuple[Box, ...] | None = None) -> Face:

@@ -347,7 +347,7 @@ def test_on_an_image_without_a_face_the_screen_ends_the_search(name):
     search finds no face and the fallback detector's look sees none, so the search ends."""
     grey = equalised_grey(read_image(NO_FACE / f"{name}.jpg"))
     glance = Glance(grey, DetectorOptions())
-    assert find_faces(grey, DetectorOptions(), glance=glance) == ([], ())
+    assert find_faces(grey, DetectorOptions(), glance=glance) == ([], (), ())
     assert glance.sees_no_face() and glance.detections == []
     with pytest.raises(StepError, match="no face") as err:
         Recognizer().recognize(NO_FACE / f"{name}.jpg")

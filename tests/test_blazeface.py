@@ -175,8 +175,8 @@ def test_the_fallback_takes_its_faces_from_the_screens_look(masked_face):
     of the same look (one network run an image), as a fallback with no look taken finds them."""
     grey = equalised_grey(masked_face)
     glance = Glance(grey, DetectorOptions())
-    faces, detectors = find_faces(grey, DetectorOptions(), glance=glance)
-    assert detectors == ("blazeface",) and faces == fallback_faces(grey)
+    faces, detectors, turns = find_faces(grey, DetectorOptions(), glance=glance)
+    assert detectors == ("blazeface",) and turns == (0.0,) and faces == fallback_faces(grey)
     assert faces == [Box(x, y, side, side) for x, y, side in (d.haar_box() for d in glance.detections)]
     with pytest.raises(ValueError, match="upright"):  # a turned frame is another image
         acquire_face(masked_face, rotation=10.0, glance=glance)
@@ -268,3 +268,72 @@ def test_both_detectors_add_the_faces_the_cascade_missed_beside_the_ones_it_foun
     clash = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", "--both-detectors", "--no-fallback", str(path)],
                            capture_output=True, text=True, timeout=300)
     assert clash.returncode == 2 and "drop --no-fallback" in clash.stderr
+
+
+# Faces on their side and upside down (DetectorOptions.upright). The fixtures of person 002 are
+# told the right way up in every quarter turn (the margin is met; 001's neutral face upside down
+# is one of the 5 of 204 London faces it is not, docs/points.md).
+TURNABLE = [FIXTURES / "london_002_happy.jpg", FIXTURES / "london_002_neutral.jpg"]
+
+
+def test_a_quarter_turn_of_a_square_is_undone_point_by_point():
+    square = np.zeros((128, 128), np.uint8)
+    square[30, 10] = 255  # row 30, column 10: the pixel centred at (10.5, 30.5)
+    for turns in range(4):
+        turned = np.rot90(square, turns)
+        y, x = np.argwhere(turned == 255)[0]
+        assert np.allclose(blazeface._unturned(np.array([[x + 0.5, y + 0.5]]), 128, turns), [[10.5, 30.5]])
+
+
+@pytest.mark.parametrize("path", TURNABLE, ids=lambda p: p.stem)
+def test_a_turned_face_is_seen_the_right_way_up_with_its_roll(path):
+    """In each quarter turn of the image, the detection seen upright gives the degrees that level
+    the face (np.rot90 turns counter-clockwise: k quarter turns are levelled by -90 k degrees);
+    the face the right way up keeps its own detection."""
+    grey0 = equalised_grey(read_image(path))
+    for k in range(4):
+        grey = np.ascontiguousarray(np.rot90(grey0, k))
+        found = blazeface.detect(grey, 100)[0]
+        seen, turn = blazeface.upright(grey, found)
+        assert turn == (4 - k) % 4
+        assert abs((blazeface.roll(seen.keypoints) + 90 * k + 180) % 360 - 180) < 10
+        if k == 0:
+            assert seen is found
+        # Upside down or on its side, BlazeFace scores the face all the same; upright_score not.
+        assert blazeface.face_score(grey, found.haar_box()) > blazeface.MIN_SCORE
+        assert (blazeface.upright_score(grey, found.haar_box()) > blazeface.MIN_SCORE) == (k == 0)
+
+
+@pytest.fixture(scope="module")
+def upright_results() -> dict:
+    rec = Recognizer()
+    return {k: rec.recognize(np.ascontiguousarray(np.rot90(read_image(TURNABLE[0]), k))) for k in range(4)}
+
+
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_a_face_on_its_side_or_upside_down_is_recognised_as_upright(upright_results, k):
+    """The cascade finds no face turned by a quarter or upside down; the fallback's is turned
+    upright, the cascade finds it there (its box, which every later step was measured on), and
+    the answer is the upright face's: its emotion, and points on the face (within a tenth of
+    the eye distance of the upright face's, turned alike)."""
+    upright, turned = upright_results[0], upright_results[k]
+    assert upright.face["detector"] == turned.face["detector"] == "haar"
+    assert abs((turned.face["rotation"] + 90 * k + 180) % 360 - 180) < 10
+    assert turned.emotion == upright.emotion
+    h, w = read_image(TURNABLE[0]).shape[:2]
+    assert h == w  # a square: each quarter turn keeps its size
+    points = np.array([upright.points[p] for p in ("3.12", "3.7", "8.3", "8.4")], float)
+    expected = points.copy()
+    for _ in range(k):  # a point of the unturned image after each counter-clockwise quarter turn
+        expected = np.column_stack([expected[:, 1], w - expected[:, 0]])
+    found = np.array([turned.points[p] for p in ("3.12", "3.7", "8.3", "8.4")], float)
+    eye_distance = np.linalg.norm(points[0] - points[1])
+    assert np.abs(found - expected).max() < 0.1 * eye_distance
+
+
+def test_without_upright_the_fallbacks_turned_face_is_read_as_it_lies():
+    image = np.ascontiguousarray(np.rot90(read_image(TURNABLE[0]), 2))
+    as_it_lies = Recognizer(detector=DetectorOptions(upright=False)).recognize(image)
+    assert as_it_lies.face["detector"] == "blazeface" and as_it_lies.face["rotation"] == 0.0
+    assert DetectorOptions().turns_upright and not DetectorOptions.thesis().turns_upright
+    assert not DetectorOptions(fallback=False).turns_upright
