@@ -403,6 +403,7 @@ class Glance:
     def __init__(self, grey: np.ndarray, options: DetectorOptions):
         self.grey, self.min_side, self.crop_border = grey, smallest_face_px(grey, options), options.crop_border
         self._look = self._detections = self._sees_none = None
+        self._upright: dict[int, tuple] = {}
 
     @property
     def look(self):
@@ -421,6 +422,15 @@ class Glance:
 
             self._detections = blazeface.detect(self.grey, self.min_side, self.look)
         return self._detections
+
+    def upright(self, i: int) -> tuple:
+        """detections[i] as seen the right way up, and its quarter turn (emrec.blazeface.upright),
+        looked at once (~8 ms)."""
+        if i not in self._upright:
+            from . import blazeface
+
+            self._upright[i] = blazeface.upright(self.grey, self.detections[i])
+        return self._upright[i]
 
     def sees_no_face(self) -> bool:
         """True where the look can be trusted (SCREEN_MIN_FACE) and no anchor of the network
@@ -566,20 +576,23 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
 
 
 def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
-                   glance: Glance | None = None) -> list[tuple[Box, float]]:
+                   glance: Glance | None = None, beside: list[Box] = ()) -> list[tuple[Box, float]]:
     """fallback_faces, each with the degrees it is turned by (Face.turns): with options.upright,
     its roll where its detection seen the right way up (emrec.blazeface.upright) is turned by
-    more than TURN_MIN_DEGREES, else 0; the box from that detection's keypoints."""
+    more than TURN_MIN_DEGREES, else 0; the box from that detection's keypoints. beside: leave
+    out the faces that overlap one of these (the cascade's, with both_detectors) before looking
+    at how they are turned (~8 ms a face)."""
     glance = glance or Glance(grey, options)
     found = []
-    for d in glance.detections:
-        if d.haar_box()[2] < glance.min_side:
+    for i, d in enumerate(glance.detections):
+        x, y, side = d.haar_box()
+        if side < glance.min_side or any(_overlap(Box(x, y, side, side), f) for f in beside):
             continue
         turn = 0.0
         if options.turns_upright:
             from . import blazeface
 
-            d = blazeface.upright(grey, d)[0]
+            d = glance.upright(i)[0]
             roll = blazeface.roll(d.keypoints)
             turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
         x, y, side = d.haar_box()
@@ -610,7 +623,7 @@ def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), s
     if search != "fallback":
         faces = detect_faces(grey, options, glance, turned)
         if faces and options.both_detectors:
-            others = [(b, "blazeface", t) for b, t in fallback_found(grey, options, glance)
+            others = [(b, "blazeface", t) for b, t in fallback_found(grey, options, glance, beside=faces)
                       if not any(_overlap(b, f) for f in faces)]
             found = sorted([(f, "haar", 0.0) for f in faces] + others, key=lambda fdt: fdt[0].area, reverse=True)
             return [f for f, _, _ in found], tuple(d for _, d, _ in found), tuple(t for _, _, t in found)

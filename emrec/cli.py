@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from . import __version__, facs
-from .acquisition import DetectorOptions, parse_min_face
+from .acquisition import TURN_MIN_DEGREES, DetectorOptions, parse_min_face
 from .constants import EMOTION_STAGES, POINT_BACKENDS
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .errors import STEP_READ, EmrecError, StepError
@@ -214,8 +214,13 @@ def _face_line(face, stage: str = "thesis") -> str:
     # A face only the fallback detector found is one the cascade couldn't see whole (a mask?):
     # its answer may be read from an occluded face (docs/occlusion.md), so the line says so.
     fallback = "; face found by the fallback detector" if face.face.get("detector") == "blazeface" else ""
+    # A face turned further than the cascade finds faces (on its side, upside down; the rotated
+    # search's) is read turned upright: said, as the picture was not. The alignment's small
+    # levelling of a tilted face is routine, not said.
+    turned = face.face.get("rotation", 0.0)
+    upright = f"; face turned upright by {turned:g} degrees" if abs(turned) > TURN_MIN_DEGREES else ""
     return (f"{face.emotion} ({which}angles: {face.emotion_by_angles}) "
-            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}{regional}){fallback}")
+            f"AU codes ROI1 {d['roi1']} ROI2 {d['roi2']} (angles: {a['roi1']}, {a['roi2']}{regional}){fallback}{upright}")
 
 
 def _print_unlabelled(ds) -> None:

@@ -18,7 +18,8 @@ from typing import Callable, Iterable, Iterator
 import numpy as np
 
 from . import expression_cnn, facs
-from .acquisition import Box, DetectorOptions, Face, Glance, acquire_face, extend_to_chin, input_greys
+from .acquisition import (TURN_MIN_DEGREES, Box, DetectorOptions, Face, Glance, acquire_face, extend_to_chin,
+                          fallback_found, input_greys)
 from .classifier import TrainedSVM, train_svm
 from .constants import EMOTION_STAGES, FIXED_PARAMETERS, POINT_BACKENDS
 from .contours import ContourResult, EdgeOptions, detect_contours
@@ -45,6 +46,9 @@ DEFAULT_POINTS = "landmarks"
 ALIGN_MIN_DEGREES = 3.0
 #: Rotations tried, with alignment on, where no face is found upright.
 SEARCH_ROTATIONS = (-20.0, 20.0, -40.0, 40.0)
+#: The largest tilt the rotated search finds a face at: its largest rotation, and the cascade's
+#: ~25 degrees about it (section 6.2.2).
+ROTATED_SEARCH_REACH = max(abs(r) for r in SEARCH_ROTATIONS) + TURN_MIN_DEGREES
 #: A face the cascade finds where the fallback found one turned (Recognizer._upright) is the same
 #: face where their sides differ by less than this factor: the cascade's 1.2 scale steps, and the
 #: fallback's box from keypoints within 6% of the cascade's (emrec.blazeface.SIDE_PER_EYES).
@@ -411,6 +415,13 @@ class Recognizer:
             # where it saw one, every tilt is searched as without the screen.
             if self.detector.screens and glance.sees_no_face():
                 raise
+            # Faces the fallback sees turned further than the rotated search reaches (on their
+            # side, upside down) are turned upright at once (_upright): the turned searches would
+            # find none of them, and take several times a face's time to say so.
+            if self.detector.turns_upright:
+                seen = fallback_found(greys[1], self.detector, glance)
+                if seen and all(abs(turn) > ROTATED_SEARCH_REACH for _, turn in seen):
+                    return self._locate(img, timings, greys=greys, search="fallback", glance=glance)
             unscreened = replace(self.detector, screen=False)
             for rotation in SEARCH_ROTATIONS:
                 try:

@@ -337,3 +337,15 @@ def test_without_upright_the_fallbacks_turned_face_is_read_as_it_lies():
     assert as_it_lies.face["detector"] == "blazeface" and as_it_lies.face["rotation"] == 0.0
     assert DetectorOptions().turns_upright and not DetectorOptions.thesis().turns_upright
     assert not DetectorOptions(fallback=False).turns_upright
+
+
+def test_the_command_line_says_a_face_was_turned_upright(tmp_path):
+    path = tmp_path / "upside_down.jpg"
+    cv2.imwrite(str(path), np.rot90(read_image(TURNABLE[0]), 2))
+    proc = subprocess.run([sys.executable, "-m", "emrec.cli", "recognize", str(path), str(TURNABLE[0])],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    turned_line, plain_line = (line for line in proc.stdout.splitlines() if line.endswith(" ms"))
+    degrees = float(turned_line.split("face turned upright by ")[1].split(" degrees")[0])
+    assert abs(abs(degrees) - 180) < 10
+    assert "turned" not in plain_line
