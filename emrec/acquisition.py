@@ -556,9 +556,11 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
 
     # With options.upright, a face must also be the right way up (upright_score): the cascade
     # finds faces in a turned face, the wrong way up, that BlazeFace sees a face in all the same.
-    score = blazeface.upright_score if options.turns_upright else blazeface.face_score
-    return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size)
-            or score(grey, (f.x, f.y, f.w)) > blazeface.MIN_SCORE]
+    def score(f: Box) -> float:  # (not upright_score under VERIFY_MIN_FACE px, as fallback_found)
+        upright = options.turns_upright and f.w >= VERIFY_MIN_FACE
+        return (blazeface.upright_score if upright else blazeface.face_score)(grey, (f.x, f.y, f.w))
+
+    return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size) or score(f) > blazeface.MIN_SCORE]
 
 
 #: The fallback's faces turned by more than this many degrees are turned upright (Face.turns):
@@ -577,9 +579,10 @@ def fallback_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
 
 def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
                    glance: Glance | None = None, beside: list[Box] = ()) -> list[tuple[Box, float]]:
-    """fallback_faces, each with the degrees it is turned by (Face.turns): with options.upright,
-    its roll where its detection seen the right way up (emrec.blazeface.upright) is turned by
-    more than TURN_MIN_DEGREES, else 0; the box from that detection's keypoints. beside: leave
+    """fallback_faces, each with the degrees it is turned by (Face.turns): with options.upright
+    and a face of VERIFY_MIN_FACE px or more, its roll where its detection seen the right way up
+    (emrec.blazeface.upright) is turned by more than TURN_MIN_DEGREES, else 0; the box from that
+    detection's keypoints. beside: leave
     out the faces that overlap one of these (the cascade's, with both_detectors) before looking
     at how they are turned (~8 ms a face)."""
     glance = glance or Glance(grey, options)
@@ -592,9 +595,14 @@ def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
         if options.turns_upright:
             from . import blazeface
 
-            d = glance.upright(i)[0]
-            roll = blazeface.roll(d.keypoints)
-            turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
+            # Small faces are taken as found: BlazeFace's looks at them score them too unevenly
+            # to tell the way up, and its keypoints on them too unevenly to tell the roll
+            # (frl_london faces placed upright at 40-97 px in a VGA frame: turned looks up to 0.14
+            # higher, or the face missed; a 49 px face's eye line at 31 degrees).
+            if side >= VERIFY_MIN_FACE:
+                d = glance.upright(i)[0]
+                roll = blazeface.roll(d.keypoints)
+                turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
         x, y, side = d.haar_box()
         if side >= glance.min_side:
             found.append((Box(x, y, side, side), turn))

@@ -21,6 +21,12 @@ Its look at an image (look: the network's outputs on each window) also screens t
 the cascade's first search finds nothing: where it sees no face, the cascade's further searches
 are skipped (emrec.acquisition.Glance, DetectorOptions.screen), and the fallback's detections
 are decoded from the same look (detect's `seen`).
+
+Its faces may lie on their side or upside down (a photo turned, a person lying down), which the
+cascade never finds: `upright` looks at each in four quarter turns, the orientation it is most
+confidently a face in giving how it is turned (`roll`), and the Recognizer turns such a face
+upright before normalisation (DetectorOptions.upright). For the same reason a verified face must
+be the right way up (`upright_score`).
 """
 
 from __future__ import annotations
@@ -64,6 +70,21 @@ CENTRE_TOWARDS_MOUTH = 0.240
 #: cascade's faces of the 1,436 taiwanese and frl_london photos score 0.82 or more so, at 1.5
 #: sides 0.75, at 2.5 0.81 (exploration, twenty-first session).
 VERIFY_SQUARE = 2.0
+#: BlazeFace's keypoints follow a face's roll to about 90 degrees either way and no further: an
+#: upside-down frl_london face is scored 0.81 with its keypoints laid out as an upright face's
+#: (the eye line level, the "mouth" below the "eyes"), and one turned by 135 degrees read as
+#: turned by 22 (exploration, twenty-second session). So the face is looked at in all four
+#: quarter turns and the turn it is most confidently a face in gives the orientation.
+QUARTER_TURNS = (0, 1, 2, 3)
+#: A quarter turn is taken for the face's orientation only where BlazeFace scores it this much
+#: over the unturned look. Of frl_london's 204 faces (exploration, twenty-second session): turned
+#: by 90, -90 and 180 degrees, 189, 191 and 199 score so much more turned back upright; upright,
+#: none scores a turned look higher at all, but a masked upright face (bench_occlusion's mask)
+#: is hardly more of a face to it one way up than the other: upside down up to 0.109 higher.
+TURN_MARGIN = 0.12
+#: upright_score's largest roll of a face, degrees: the cascade finds faces turned by up to about
+#: 25 (section 6.2.2), BlazeFace's keypoints put a face's roll within about 10 of the truth.
+UPRIGHT_MAX_ROLL = 45.0
 
 
 @dataclass(frozen=True)
@@ -291,23 +312,6 @@ def upright_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
     return 0.0 if any(t is not None and t.score > seen.score + TURN_MARGIN for t in turned) else seen.score
 
 
-#: BlazeFace's keypoints follow a face's roll to about 90 degrees either way and no further: an
-#: upside-down frl_london face is scored 0.81 with its keypoints laid out as an upright face's
-#: (the eye line level, the "mouth" below the "eyes"), and one turned by 135 degrees read as
-#: turned by 22 (exploration, twenty-second session). So the face is looked at in all four
-#: quarter turns and the turn it is most confidently a face in gives the orientation.
-QUARTER_TURNS = (0, 1, 2, 3)
-#: A quarter turn is taken for the face's orientation only where BlazeFace scores it this much
-#: over the unturned look. Of frl_london's 204 faces (exploration, twenty-second session): turned
-#: by 90, -90 and 180 degrees, 189, 191 and 199 score so much more turned back upright; upright,
-#: none scores a turned look higher at all, but a masked upright face (bench_occlusion's mask)
-#: is hardly more of a face to it one way up than the other: upside down up to 0.109 higher.
-TURN_MARGIN = 0.12
-#: upright_score's largest roll of a face, degrees: the cascade finds faces turned by up to about
-#: 25 (section 6.2.2), BlazeFace's keypoints put a face's roll within about 10 of the truth.
-UPRIGHT_MAX_ROLL = 45.0
-
-
 def roll(keypoints: np.ndarray) -> float:
     """Degrees a face is turned by, counter-clockwise on screen (the rotation that levels it, as
     emrec.acquisition.acquire_face's), from its eye keypoints (the person's right eye first):
@@ -326,8 +330,10 @@ def upright(grey: np.ndarray, detection: Detection) -> tuple[Detection, int]:
     found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
     """
     about = _Surroundings.of(grey, detection.haar_box())
-    unturned = about.centred(0)
-    best, best_turn, best_score = detection, 0, (unturned.score if unturned else 0.0) + TURN_MARGIN
+    # Where the unturned look misses the face (a small one: it was found in another look),
+    # its own score stands for it: a turn must beat a face that is there.
+    unturned = about.centred(0) or detection
+    best, best_turn, best_score = detection, 0, unturned.score + TURN_MARGIN
     for turn in QUARTER_TURNS[1:]:
         seen = about.centred(turn)
         if seen is not None and seen.score > best_score:

@@ -349,3 +349,21 @@ def test_the_command_line_says_a_face_was_turned_upright(tmp_path):
     degrees = float(turned_line.split("face turned upright by ")[1].split(" degrees")[0])
     assert abs(abs(degrees) - 180) < 10
     assert "turned" not in plain_line
+
+
+def test_a_small_face_is_taken_as_found_not_looked_at_turned():
+    """Under VERIFY_MIN_FACE px BlazeFace's looks at a face's surroundings score it too unevenly
+    to tell the way up, its keypoints too unevenly to tell the roll: such a face is taken as
+    found, its box its own detection's, not turned."""
+    from emrec.acquisition import VERIFY_MIN_FACE, fallback_found
+
+    face = cv2.resize(read_image(TURNABLE[0]), (120, 120), interpolation=cv2.INTER_AREA)
+    canvas = np.full((480, 640, 3), 128, np.uint8)
+    canvas[180:300, 260:380] = face
+    grey = equalised_grey(canvas)
+    options = DetectorOptions(min_face_fraction=0.1)
+    glance = Glance(grey, options)
+    (box, turn), = fallback_found(grey, options, glance)
+    assert box.w < VERIFY_MIN_FACE and turn == 0.0
+    assert glance._upright == {}  # not looked at in quarter turns
+    assert [box] == fallback_faces(grey, DetectorOptions(min_face_fraction=0.1, upright=False))
