@@ -162,7 +162,7 @@ def test_bench_face_size_reads_faces_over_the_limit_and_refuses_the_ones_under_i
 
 
 @needs_london
-def test_bench_no_face_times_both_settings_loses_no_face_and_lists_the_verifications_changes(tmp_path):
+def test_bench_no_face_times_both_settings_loses_no_face_and_lists_what_verify_and_upright_change(tmp_path):
     res = _run_json(tmp_path, "bench_no_face", "--repeats", "1", "--check", "--limit", "1")
     for points in ("landmarks", "contour"):
         speed = res["speed"][points]
@@ -183,6 +183,16 @@ def test_bench_no_face_times_both_settings_loses_no_face_and_lists_the_verificat
     assert check["whole images"]["landmarks"]["verified"] == check["whole images"]["contour"]["verified"] == []
     assert all(set(v) == {"image", "verify off", "verify on"} for row in check.values() for p in ("landmarks", "contour")
                for v in row[p]["verified"])
+    # Turning the fallback's turned faces upright moves no upright photo's result either.
+    assert check["whole images"]["landmarks"]["upright"] == check["whole images"]["contour"]["upright"] == []
+    assert all(set(v) == {"image", "upright off", "upright on"} for row in check.values() for p in ("landmarks", "contour")
+               for v in row[p]["upright"])
+
+
+def test_bench_no_face_refuses_a_comparison_it_does_not_know():
+    done = subprocess.run([sys.executable, str(BENCHMARKS / "bench_no_face.py"), "--check", "--compare", "screen,colour"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert done.returncode == 2 and "--compare of screen, verify, upright" in done.stderr
 
 
 def test_bench_startup_times_the_commands_in_new_processes(tmp_path):
