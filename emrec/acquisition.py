@@ -582,9 +582,8 @@ def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
     """fallback_faces, each with the degrees it is turned by (Face.turns): with options.upright
     and a face of VERIFY_MIN_FACE px or more, its roll where its detection seen the right way up
     (emrec.blazeface.upright) is turned by more than TURN_MIN_DEGREES, else 0; the box from that
-    detection's keypoints. beside: leave
-    out the faces that overlap one of these (the cascade's, with both_detectors) before looking
-    at how they are turned (~8 ms a face)."""
+    detection's keypoints. beside: leave out the faces that overlap one of these (the cascade's,
+    with both_detectors) before looking at how they are turned (~8 ms a face)."""
     glance = glance or Glance(grey, options)
     found = []
     for i, d in enumerate(glance.detections):

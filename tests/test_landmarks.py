@@ -62,9 +62,14 @@ def test_alignment_finds_faces_the_upright_cascade_misses():
     # The rotated search's cascade finds it before the fallback detector is asked.
     aligned = Recognizer(model=None, points="landmarks", align=True).analyse(_rotated(25))
     assert aligned.face.rotation < -20 and aligned.face.found_by == "haar"
-    # Without the search the fallback detector finds it, upright.
-    upright = Recognizer(model=None, points="landmarks", align=False).analyse(_rotated(25))
-    assert upright.face.rotation == 0 and upright.face.found_by == "blazeface"
+    # Without the search the fallback detector finds it, turned by more than 25 degrees by its
+    # keypoints: the input is turned upright about it, and the cascade finds it there
+    # (DetectorOptions.upright); with that off it is read as it lies.
+    unaligned = Recognizer(model=None, points="landmarks", align=False).analyse(_rotated(25))
+    assert unaligned.face.rotation < -20 and unaligned.face.found_by == "haar"
+    as_it_lies = Recognizer(model=None, points="landmarks", align=False,
+                            detector=DetectorOptions(upright=False)).analyse(_rotated(25))
+    assert as_it_lies.face.rotation == 0 and as_it_lies.face.found_by == "blazeface"
 
 
 def test_models_know_their_backend():
