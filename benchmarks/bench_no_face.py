@@ -81,13 +81,14 @@ def pair(points: str, detector: DetectorOptions = DetectorOptions()) -> dict[str
             "screen on": Recognizer(model, detector=replace(detector, screen=True)).warm_up()}
 
 
-def unverified(points: str, detector: DetectorOptions = DetectorOptions()) -> Recognizer:
-    """The backend's shipped model with the verification of the cascade's faces off."""
-    return Recognizer(default_model_path(points), detector=replace(detector, verify=False)).warm_up()
+def turned_off(points: str, setting: str, detector: DetectorOptions = DetectorOptions()) -> Recognizer:
+    """The backend's shipped model with one of the detector's settings (COMPARISONS) off."""
+    return Recognizer(default_model_path(points), detector=replace(detector, **{setting: False})).warm_up()
 
 
-#: What --check compares the default with: the setting turned off, and the key of its list.
-COMPARISONS = {"screen": "screen off", "verify": "verify off", "upright": "upright off"}
+#: What --check compares the default with, each setting turned off: the key of its list of changes
+#: in the JSON (the screen's is of image names, with their count "differ"; the others' of both results).
+COMPARISONS = {"screen": "differing", "verify": "verified", "upright": "upright"}
 
 
 def answer(rec: Recognizer, image) -> dict | str:
@@ -123,7 +124,7 @@ def speed(repeats: int, min_face: float) -> dict:
         recs = pair(points, DetectorOptions(min_face_fraction=min_face))
         ms = timed(recs, images, repeats)
         found = {name: not isinstance(answer(recs["screen on"], image), str) for name, image in images.items()}
-        verify_off = unverified(points, DetectorOptions(min_face_fraction=min_face))
+        verify_off = turned_off(points, "verify", DetectorOptions(min_face_fraction=min_face))
         found_unverified = {name: not isinstance(answer(verify_off, image), str) for name, image in images.items()}
         print(f"\n== {default_model_path(points).name}, smallest face {min_face:g}: ms per image, median of {repeats} ==")
         print(f"  {'image':32s}{'shape':>12s}{'screen off':>12s}{'screen on':>12s}{'ratio':>8s}  face found (verify off)")
@@ -209,40 +210,30 @@ def check(limit: int, compare: tuple[str, ...] = tuple(COMPARISONS)) -> dict:
     for name, detector, images in check_sets(limit):
         images = list(images)
         if detector not in made:
-            made[detector] = {points: {"screen on": Recognizer(default_model_path(points), detector=detector).warm_up(),
-                                       **{COMPARISONS[c]: Recognizer(default_model_path(points),
-                                                                     detector=replace(detector, **{c: False})).warm_up()
-                                          for c in compare}}
+            made[detector] = {points: {"default": Recognizer(default_model_path(points), detector=detector).warm_up(),
+                                       **{c: turned_off(points, c, detector) for c in compare}}
                               for points in POINTS}
         row = {"images": len(images)}
         for points, recs in made[detector].items():
             changed: dict[str, list] = {c: [] for c in compare}
             for key, image in images:
-                result = answer(recs["screen on"], image)
+                result = answer(recs["default"], image)
                 for c in compare:
-                    off = answer(recs[COMPARISONS[c]], image)
+                    off = answer(recs[c], image)
                     if off != result:
                         changed[c].append({"image": str(key), f"{c} off": brief(off), f"{c} on": brief(result)})
-            row[points] = {}
-            if "screen" in compare:
+            row[points] = {COMPARISONS[c]: changed[c] for c in compare}
+            if "screen" in compare:  # the screen's lists are long and alike: its images only, counted
                 row[points].update(differ=len(changed["screen"]), differing=[v["image"] for v in changed["screen"]])
-            if "verify" in compare:
-                row[points]["verified"] = changed["verify"]
-            if "upright" in compare:
-                row[points]["upright"] = changed["upright"]
         print(f"  {name:20s}{len(images):6d} images: "
-              + "; ".join(f"{c}: " + ", ".join(f"{p} {len(_changes(row[p], c))} changed" for p in POINTS) for c in compare),
-              flush=True)
-        for c in (c for c in compare if c != "screen"):  # the screen's lists are long and alike: counted only
+              + "; ".join(f"{c}: " + ", ".join(f"{p} {len(row[p][COMPARISONS[c]])} changed" for p in POINTS)
+                          for c in compare), flush=True)
+        for c in (c for c in compare if c != "screen"):
             for points in POINTS:
-                for v in _changes(row[points], c):
+                for v in row[points][COMPARISONS[c]]:
                     print(f"      {c}: {points} {v['image']}: {v[c + ' off']}  ->  {v[c + ' on']}")
         out[name] = row
     return out
-
-
-def _changes(row: dict, comparison: str) -> list:
-    return {"screen": row.get("differing"), "verify": row.get("verified"), "upright": row.get("upright")}[comparison]
 
 
 def main() -> int:

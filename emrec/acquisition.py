@@ -556,11 +556,20 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
 
     # With options.upright, a face must also be the right way up (upright_score): the cascade
     # finds faces in a turned face, the wrong way up, that BlazeFace sees a face in all the same.
-    def score(f: Box) -> float:  # (not upright_score under VERIFY_MIN_FACE px, as fallback_found)
-        upright = options.turns_upright and f.w >= VERIFY_MIN_FACE
+    def score(f: Box) -> float:
+        upright = _tells_the_way_up(options, f.w)
         return (blazeface.upright_score if upright else blazeface.face_score)(grey, (f.x, f.y, f.w))
 
     return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size) or score(f) > blazeface.MIN_SCORE]
+
+
+def _tells_the_way_up(options: DetectorOptions, side: int) -> bool:
+    """Whether a face of `side` px is looked at in quarter turns (options.upright): not under
+    VERIFY_MIN_FACE px, where BlazeFace's looks score a face too unevenly to tell the way up, and
+    its keypoints too unevenly to tell the roll (frl_london faces placed upright at 40-97 px in a
+    VGA frame: turned looks up to 0.14 higher, or the face missed; a 49 px face's eye line at 31
+    degrees). Such a face is taken as found."""
+    return options.turns_upright and side >= VERIFY_MIN_FACE
 
 
 #: The fallback's faces turned by more than this many degrees are turned upright (Face.turns):
@@ -591,17 +600,12 @@ def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
         if side < glance.min_side or any(_overlap(Box(x, y, side, side), f) for f in beside):
             continue
         turn = 0.0
-        if options.turns_upright:
+        if _tells_the_way_up(options, side):
             from . import blazeface
 
-            # Small faces are taken as found: BlazeFace's looks at them score them too unevenly
-            # to tell the way up, and its keypoints on them too unevenly to tell the roll
-            # (frl_london faces placed upright at 40-97 px in a VGA frame: turned looks up to 0.14
-            # higher, or the face missed; a 49 px face's eye line at 31 degrees).
-            if side >= VERIFY_MIN_FACE:
-                d = glance.upright(i)[0]
-                roll = blazeface.roll(d.keypoints)
-                turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
+            d = glance.upright(i)[0]
+            roll = blazeface.roll(d.keypoints)
+            turn = roll if abs(roll) > TURN_MIN_DEGREES else 0.0
         x, y, side = d.haar_box()
         if side >= glance.min_side:
             found.append((Box(x, y, side, side), turn))
@@ -630,6 +634,7 @@ def find_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(), s
     if search != "fallback":
         faces = detect_faces(grey, options, glance, turned)
         if faces and options.both_detectors:
+            # Checked again on the final box: a face turned upright has its box from the turned look.
             others = [(b, "blazeface", t) for b, t in fallback_found(grey, options, glance, beside=faces)
                       if not any(_overlap(b, f) for f in faces)]
             found = sorted([(f, "haar", 0.0) for f in faces] + others, key=lambda fdt: fdt[0].area, reverse=True)

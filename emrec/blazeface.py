@@ -306,10 +306,9 @@ def upright_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
     alone confirms."""
     about = _Surroundings.of(grey, box)
     seen = about.centred(0)
-    if seen is None or abs(roll(seen.keypoints)) > UPRIGHT_MAX_ROLL:
+    if seen is None or abs(roll(seen.keypoints)) > UPRIGHT_MAX_ROLL or about.better_turn(seen.score):
         return 0.0
-    turned = (about.centred(turn) for turn in QUARTER_TURNS[1:])
-    return 0.0 if any(t is not None and t.score > seen.score + TURN_MARGIN for t in turned) else seen.score
+    return seen.score
 
 
 def roll(keypoints: np.ndarray) -> float:
@@ -332,13 +331,11 @@ def upright(grey: np.ndarray, detection: Detection) -> tuple[Detection, int]:
     about = _Surroundings.of(grey, detection.haar_box())
     # Where the unturned look misses the face (a small one: it was found in another look),
     # its own score stands for it: a turn must beat a face that is there.
-    unturned = about.centred(0) or detection
-    best, best_turn, best_score = detection, 0, unturned.score + TURN_MARGIN
-    for turn in QUARTER_TURNS[1:]:
-        seen = about.centred(turn)
-        if seen is not None and seen.score > best_score:
-            best, best_turn, best_score = about.unturned(seen, turn), turn, seen.score
-    return best, best_turn
+    better = about.better_turn((about.centred(0) or detection).score)
+    if better is None:
+        return detection, 0
+    seen, turn = better
+    return about.unturned(seen, turn), turn
 
 
 @dataclass(frozen=True)
@@ -369,6 +366,16 @@ class _Surroundings:
         view = np.ascontiguousarray(np.rot90(self.small, turn))
         near = [d for d in detect(view) if (np.abs(d.corners.mean(axis=0) - INPUT_SIZE / 2) < self.reach).all()]
         return near[0] if near else None
+
+    def better_turn(self, score: float) -> tuple[Detection, int] | None:
+        """The most confident detection of the turned looks (QUARTER_TURNS but the first) that
+        scores TURN_MARGIN over `score`, the unturned look's, with its turn; None where none does."""
+        best = None
+        for turn in QUARTER_TURNS[1:]:
+            seen = self.centred(turn)
+            if seen is not None and seen.score > (best[0].score if best else score + TURN_MARGIN):
+                best = (seen, turn)
+        return best
 
     def unturned(self, seen: Detection, turn: int) -> Detection:
         """A detection of the square turned by `turn` in the image's pixels."""
