@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-large benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-large benchmark-confidence benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -49,6 +49,10 @@ benchmark-startup: setup
 # Phone-sized photos: their shrinks in one step and halved first (docs/bench_large.txt).
 benchmark-large: setup
 	.venv/bin/python benchmarks/bench_large.py
+
+# Whether the emotion stages' probabilities mean what they say: taiwanese by person, frl_london (about 6 minutes).
+benchmark-confidence: setup
+	.venv/bin/python benchmarks/bench_confidence.py --seeds 5 --figure docs/confidence.png
 
 # The shipped models, trained on all of the taiwanese set (research use only; see README).
 TAIWANESE ?= ../shared/datasets/taiwanese

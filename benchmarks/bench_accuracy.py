@@ -12,6 +12,8 @@
   all 204 images: the share whose 7-class emotion is the posed one, and the share where the model
   scores the posed one of the two (neutral, happy) higher than the other. Images where a step
   fails count as wrong.
+The trainings here don't fit the single stage's confidence (Recognizer.train(confidence=False)):
+it changes no answer, and benchmarks/bench_confidence.py measures it.
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def splits(ds, features, rec: Recognizer, seeds: int) -> dict:
     rows = []
     for seed in range(seeds):
         train_idx, test_idx = person_split(ds, 0.55, seed)
-        rec.train(ds.subset(train_idx), features=features, grouped=True, seed=seed)
+        rec.train(ds.subset(train_idx), features=features, grouped=True, seed=seed, confidence=False)
         rep = rec.evaluate(ds.subset(test_idx), features=features)
         row = {k: rep.evaluations[k].accuracy for k in ANSWERS}
         row.update({f"au_{kind}_{roi}": acc for kind, per_roi in rep.roi_accuracy.items() for roi, acc in per_roi.items()})
@@ -60,7 +62,7 @@ def splits(ds, features, rec: Recognizer, seeds: int) -> dict:
 
 
 def leave_one_person_out(ds, features, rec: Recognizer) -> dict:
-    rec.train(ds, features=features, grouped=True)
+    rec.train(ds, features=features, grouped=True, confidence=False)
     fixed = {name: (svm.C, svm.gamma) for name, svm in rec.model.svms.items() if name not in ("fusion", "single")}
     persons = sorted(set(ds.subjects))
     hits = {k: 0 for k in ANSWERS}
@@ -68,7 +70,7 @@ def leave_one_person_out(ds, features, rec: Recognizer) -> dict:
     for i, person in enumerate(persons):
         test = [j for j, s in enumerate(ds.samples) if s.subject == person]
         train = [j for j, s in enumerate(ds.samples) if s.subject != person]
-        rec.train(ds.subset(train), features=features, grouped=True, fixed_parameters=fixed)
+        rec.train(ds.subset(train), features=features, grouped=True, fixed_parameters=fixed, confidence=False)
         rep = rec.evaluate(ds.subset(test), features=features)
         for k in ANSWERS:
             hits[k] += rep.evaluations[k].accuracy * len(test)

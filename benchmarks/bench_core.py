@@ -85,7 +85,7 @@ def accuracy(seeds: int, points: str = "contour", align: bool = False) -> dict |
         train_idx, test_idx = person_split(ds, 0.55, seed)
         train, test = ds.subset(train_idx), ds.subset(test_idx)
         t = time.perf_counter()
-        rec.train(train, features=features, grouped=True, seed=seed)
+        rec.train(train, features=features, grouped=True, seed=seed, confidence=False)
         train_times.append(time.perf_counter() - t)
         rep = rec.evaluate(test, features=features)
         majority = max(test.counts().values()) / len(test)

@@ -181,7 +181,7 @@ def taiwanese(args) -> dict | None:
         rows: dict[str, list[dict]] = {k: [] for k in variants}
         for seed in range(args.seeds):
             train_idx, test_idx = person_split(ds, 0.55, seed)
-            rec.train(ds.subset(train_idx), features=variants["none"], grouped=True, seed=seed)
+            rec.train(ds.subset(train_idx), features=variants["none"], grouped=True, seed=seed, confidence=False)
             test = ds.subset(test_idx)
             for kind, features in variants.items():
                 rep = rec.evaluate(test, features=features)

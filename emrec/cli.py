@@ -17,7 +17,7 @@ from .acquisition import TURN_MIN_DEGREES, DetectorOptions, parse_min_face
 from .constants import EMOTION_STAGES, POINT_BACKENDS
 from .datasets import IMAGE_EXTENSIONS, image_files_below, load_dataset
 from .errors import STEP_READ, EmrecError, StepError
-from .evaluation import format_report, plot_confusion_matrix, plot_roc
+from .evaluation import format_report, plot_confusion_matrix, plot_reliability, plot_roc
 
 if TYPE_CHECKING:
     from .recognizer import Recognizer
@@ -203,12 +203,15 @@ def _face_line(face, stage: str = "thesis") -> str:
     stage's where the model has it (emrec.regional: "regional: 6, 1225"). Where the published
     emotion is another stage's (stage), the line says so and gives the emotion the thesis's SVMs
     read from those AU codes, so that an answer and AU codes that disagree are not taken for one
-    reading ('happy (single stage; thesis: angry, angles: happy) AU codes ...').
+    reading ('happy (single stage; thesis: angry, angles: happy) AU codes ...'). Where the stage
+    gives probabilities, the answer's comes first ('happy (probability 0.87; single stage; ...').
     """
     if getattr(face, "error", None):
         return f"error: {face.error['step']} failed: {face.error['reason']}"
     d, a = face.au_codes["distances"], face.au_codes["angles"]
     which = "" if stage == "thesis" else f"{stage} stage; thesis: {face.emotions['distances']}, "
+    if face.confidence is not None:
+        which = f"probability {face.confidence:.2f}; {which}"
     r = face.au_codes.get("regional")
     regional = f"; regional: {r['roi1']}, {r['roi2']}" if r else ""
     # A face only the fallback detector found is one the cascade couldn't see whole (a mask?):
@@ -274,6 +277,8 @@ def cmd_evaluate(args) -> int:
         for kind, ev in report.evaluations.items():
             plot_confusion_matrix(ev, out / f"confusion_{kind}.png", title=f"Confusion matrix, {kind}")
         plot_roc(report.evaluations, out / "roc.png", title="ROC points per emotion")
+        if report.calibrations:
+            plot_reliability(report.calibrations, out / "reliability.png", title="Probability of the answer against its accuracy")
     if args.json:
         print(json.dumps(report.to_dict(), indent=1))
         return 0
@@ -292,6 +297,11 @@ def cmd_evaluate(args) -> int:
     if "regional" in report.roi_accuracy:
         roi = report.roi_accuracy["regional"]
         print(f"AU accuracy of the regional stage (emrec.regional): ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
+    for kind, c in report.calibrations.items():
+        mark = " (the model's answer)" if kind == published else ""
+        print(f"Probabilities of the {kind} stage{mark}: expected calibration error {c.ece:.3f}, log loss "
+              f"{c.log_loss:.3f}, mean probability of the answer {c.mean_confidence:.2f} against its accuracy "
+              f"{c.accuracy:.2%} ({c.n} faces)\n")
     answer = report.evaluations[published]
     print(f"evaluated {report.n_images} images in {report.seconds:.1f} s "
           f"({report.seconds / max(report.n_images, 1):.3f} s per image); the model's answer "

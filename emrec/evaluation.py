@@ -5,7 +5,8 @@ Graph" and "Accuracy" of chapter 6 of the thesis (equations 6.1-6.10,
 Figures 6.6-6.12), which follow Fawcett [Faw06].
 
 Everything here is a pure function of the true and recognised labels (or of a
-confusion matrix); only the two ``plot_*`` functions touch the file system.
+confusion matrix, or of the probabilities of the answers: :func:`calibration`,
+beyond the thesis); only the ``plot_*`` functions touch the file system.
 
 Images on which the pipeline failed (no face found, no feature points, ...)
 are given the predicted label :data:`FAILED`. They are never dropped: they get
@@ -468,6 +469,74 @@ def format_report(evaluation: Evaluation, title: str = "") -> str:
 
 
 # --------------------------------------------------------------------------- #
+# Confidence (beyond the thesis: the probabilities of emrec.emotion)
+# --------------------------------------------------------------------------- #
+
+#: Equal-width bins of the answer's probability for the calibration error and the reliability diagram.
+CONFIDENCE_BINS = 10
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """How well the probability of each answer matches how often such answers are right.
+
+    n : faces with probabilities (faces where a step failed have none and aren't counted);
+    accuracy : share of them whose answer (the most probable emotion) is right;
+    mean_confidence : mean probability of the answer;
+    log_loss : mean -ln(probability of the true emotion), clipped at 1e-15;
+    ece : expected calibration error: the mean over the faces of |accuracy - confidence| of their
+        bin of the answer's probability (CONFIDENCE_BINS equal bins; 0: perfectly calibrated);
+    bins : per bin {"low", "high", "n", "confidence", "accuracy"} (the reliability diagram).
+    """
+
+    n: int
+    accuracy: float
+    mean_confidence: float
+    log_loss: float
+    ece: float
+    bins: tuple[dict, ...]
+
+    def to_dict(self) -> dict:
+        return {"n": self.n, "accuracy": self.accuracy, "mean_confidence": self.mean_confidence,
+                "log_loss": self.log_loss, "ece": self.ece, "bins": list(self.bins)}
+
+    def coverage(self, threshold: float) -> tuple[float, float]:
+        """(share of the faces whose answer's probability is at least `threshold`, their accuracy),
+        from the bins: exact where threshold is a bin edge."""
+        kept = [b for b in self.bins if b["low"] >= threshold - 1e-9 and b["n"]]
+        n = sum(b["n"] for b in kept)
+        hits = sum(b["accuracy"] * b["n"] for b in kept)
+        return (n / self.n if self.n else 0.0), (hits / n if n else float("nan"))
+
+
+def calibration(truth: Sequence[str], probabilities: Sequence[Mapping[str, float] | None],
+                n_bins: int = CONFIDENCE_BINS) -> Calibration:
+    """The Calibration of per-face probabilities ({emotion: probability}, None where a step
+    failed) against the true emotions."""
+    if len(truth) != len(probabilities):
+        raise ValueError(f"{len(truth)} true labels but {len(probabilities)} probability sets")
+    pairs = [(t, p) for t, p in zip(truth, probabilities) if p]
+    if not pairs:
+        raise ValueError("no face has probabilities")
+    confidence = np.array([max(p.values()) for _, p in pairs])
+    hit = np.array([max(p, key=p.get) == t for t, p in pairs], dtype=np.float64)
+    true_p = np.array([p.get(t, 0.0) for t, p in pairs])
+    edges = np.linspace(0.0, 1.0, n_bins + 1)
+    which = np.clip(np.digitize(confidence, edges[1:-1], right=False), 0, n_bins - 1)
+    bins, ece = [], 0.0
+    for b in range(n_bins):
+        m = which == b
+        row = {"low": round(float(edges[b]), 4), "high": round(float(edges[b + 1]), 4), "n": int(m.sum()),
+               "confidence": float(confidence[m].mean()) if m.any() else None,
+               "accuracy": float(hit[m].mean()) if m.any() else None}
+        if m.any():
+            ece += m.mean() * abs(row["accuracy"] - row["confidence"])
+        bins.append(row)
+    return Calibration(len(pairs), float(hit.mean()), float(confidence.mean()),
+                       float(-np.log(np.clip(true_p, 1e-15, 1.0)).mean()), float(ece), tuple(bins))
+
+
+# --------------------------------------------------------------------------- #
 # Plots
 # --------------------------------------------------------------------------- #
 
@@ -590,6 +659,40 @@ def plot_roc(evaluations: Mapping[str, Evaluation], path, title: str = "") -> Pa
         ax.grid(True, linewidth=0.5, alpha=0.5)
         if any(evaluations):
             ax.legend(loc="lower right")
+        if title:
+            ax.set_title(title)
+        return save_figure(fig, path)
+    finally:
+        plt.close(fig)
+
+
+def plot_reliability(calibrations: Mapping[str, Calibration], path, title: str = "") -> Path:
+    """Draw a reliability diagram: per bin of the answer's probability, how often the answer was
+    right, one line per named Calibration (e.g. a stage, or a stage before and after its
+    temperature), the faces per bin below. On the dashed diagonal the probabilities mean what
+    they say; under it the stage is overconfident. Written atomically, like the other plots."""
+    if not calibrations:
+        raise ValueError("plot_reliability needs at least one calibration")
+    plt = pyplot()
+    fig, (ax, counts) = plt.subplots(2, 1, figsize=(6.0, 7.0), sharex=True, gridspec_kw={"height_ratios": [3, 1]})
+    try:
+        ax.plot([0.0, 1.0], [0.0, 1.0], linestyle="--", color="grey", linewidth=1)
+        width = 1.0 / (len(calibrations) + 1)
+        for k, (name, c) in enumerate(calibrations.items()):
+            used = [b for b in c.bins if b["n"]]
+            colour = _COLOURS[k % len(_COLOURS)]
+            ax.plot([b["confidence"] for b in used], [b["accuracy"] for b in used], marker=_MARKERS[k % len(_MARKERS)],
+                    color=colour, label=f"{name} (ECE {c.ece:.3f}, n {c.n})" if name else f"ECE {c.ece:.3f}")
+            step = c.bins[0]["high"] - c.bins[0]["low"]
+            counts.bar([b["low"] + step * width * (k + 0.5) for b in c.bins], [b["n"] for b in c.bins],
+                       width=step * width, align="edge", color=colour)
+        ax.set_xlim(0.0, 1.0)
+        ax.set_ylim(0.0, 1.0)
+        ax.set_ylabel("share of answers right")
+        ax.grid(True, linewidth=0.5, alpha=0.5)
+        ax.legend(loc="upper left", fontsize=8)
+        counts.set_xlabel("probability of the answer")
+        counts.set_ylabel("faces")
         if title:
             ax.set_title(title)
         return save_figure(fig, path)

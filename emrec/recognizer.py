@@ -25,7 +25,7 @@ from .constants import EMOTION_STAGES, FIXED_PARAMETERS, POINT_BACKENDS
 from .contours import ContourResult, EdgeOptions, detect_contours
 from .datasets import Dataset, Sample, group_labels
 from .errors import STEP_CLASSIFICATION, STEP_FACE_DETECTION, DatasetError, EmrecError, ModelError, StepError
-from .evaluation import FAILED, Evaluation, evaluate
+from .evaluation import FAILED, Calibration, Evaluation, calibration, evaluate
 from .imageio import ImageInput, load
 from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
@@ -91,11 +91,14 @@ class Classification:
     # {type: {"roi1"|"roi2"|"emotion": {class: score}}, stage: {"emotion": {...}}, "regional": {"roi1"|"roi2": {...}}}
     scores: dict[str, dict[str, dict]]
     emotion: str = ""  # the answer of the selected emotion stage
+    #: {stage: {emotion: probability}} of the stages whose scores the model can turn into
+    #: probabilities ("single" where it was trained with its confidence, "fusion"; emrec.emotion).
+    probabilities: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 #: The fields of a face's recognition, in a Result and in each of its faces (and their JSON order).
-FACE_FIELDS = ("emotion", "emotions", "emotion_by_angles", "au_codes", "face", "points", "points_face", "wrinkles",
-               "distances", "angles", "scores")
+FACE_FIELDS = ("emotion", "confidence", "probabilities", "emotions", "emotion_by_angles", "au_codes", "face", "points",
+               "points_face", "wrinkles", "distances", "angles", "scores")
 
 
 @dataclass(frozen=True)
@@ -119,6 +122,8 @@ class FaceResult:
     emotion_by_angles: str | None = None
     scores: dict[str, dict[str, dict]] | None = None
     error: dict | None = None
+    probabilities: dict[str, float] | None = None
+    confidence: float | None = None
 
     @property
     def ok(self) -> bool:
@@ -156,6 +161,11 @@ class Result:
     aligned), "rotation" the degrees it was turned by, "corners" the extended box's corners in
     the input.
 
+    probabilities : {emotion: probability} of the model's emotion stage, for the faces of persons
+        it was not trained on (the single stage's scores at the temperature fitted on held-out
+        persons in training; the fusion stage's own; emrec.emotion); confidence the probability of
+        emotion. None for the thesis's stage (its third SVM's scores are votes on an AU vector)
+        and for models trained before this emrec fitted the temperature.
     faces : every face recognised, a FaceResult each, largest (closest) first; faces[0] is the
         closest face, the same as the top-level fields. A face after the first whose step failed
         is there with its error, never raised (the closest face's failure is raised, as before).
@@ -187,6 +197,8 @@ class Result:
     faces_found: int = 1
     emotion_stage: str = "thesis"
     emotions: dict[str, str] = field(default_factory=dict)
+    probabilities: dict[str, float] | None = None
+    confidence: float | None = None
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
     image: np.ndarray | None = field(default=None, repr=False, compare=False)
     detectors: tuple[str, ...] = ()
@@ -230,12 +242,15 @@ class EvaluationReport:
     unlabelled: list[dict]
     seconds: float
     n_images: int
+    #: {stage: Calibration} of the stages that gave probabilities (emrec.evaluation.calibration)
+    calibrations: dict[str, Calibration] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         return {
             "n_images": self.n_images, "seconds": self.seconds,
             "accuracy": {k: e.accuracy for k, e in self.evaluations.items()},
             "roi_accuracy": self.roi_accuracy,
+            "calibration": {k: c.to_dict() for k, c in self.calibrations.items()},
             "evaluations": {k: e.to_dict() for k, e in self.evaluations.items()},
             "failures": self.failures, "unlabelled": self.unlabelled,
         }
@@ -622,6 +637,13 @@ class Recognizer:
                                       for roi in ROIS if f"{roi}_regional" in (model.svms if model else {})}
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"the model's regional AU stage names no region it can read ({exc!r})") from None
+        # The temperature of each stage whose scores become probabilities: the single stage's as
+        # fitted in training (models trained before it have none), the fusion stage's scores are a
+        # multinomial logistic regression's log-odds already.
+        self._temperatures = {stage: float(c["temperature"]) for stage, c in (md.get("confidence") or {}).items()
+                              if isinstance(c, dict) and c.get("temperature", 0) > 0}
+        if model is not None and "fusion" in model.svms:
+            self._temperatures["fusion"] = 1.0
 
     def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
         """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.
@@ -653,7 +675,7 @@ class Recognizer:
         model = self._require_model()
         scaled = model.metadata.get("scaled", True)
         averaged = model.metadata.get("symmetric", "separate") == "averaged"
-        au_codes, emotions, scores, raw = {}, {}, {}, {}
+        au_codes, emotions, scores, raw, probabilities = {}, {}, {}, {}, {}
         for kind in PARAMETER_TYPES:
             au_codes[kind], scores[kind] = {}, {}
             for roi in ROIS:
@@ -676,6 +698,9 @@ class Recognizer:
                 label, values = svm.predict_with_scores(make_input())
                 emotions[stage] = str(label[0])
                 scores[stage] = {"emotion": {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}}
+                if stage in self._temperatures:
+                    p = emotion_stages.probabilities(values[0], self._temperatures[stage])
+                    probabilities[stage] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, p)}
         if parts is not None and self._regional_columns:
             au_codes["regional"], scores["regional"] = {}, {}
             for roi, columns in self._regional_columns.items():
@@ -686,7 +711,7 @@ class Recognizer:
         key = emotion_stages.published_key(self.emotion_stage)
         if key not in emotions:
             raise ModelError(f"the model gives no {self.emotion_stage!r} emotion for this face")
-        return Classification(au_codes, emotions, scores, emotions[key])
+        return Classification(au_codes, emotions, scores, emotions[key], probabilities)
 
     def recognize(self, image: ImageInput, *, steps: bool = False, max_faces: int | None = None) -> Result:
         """Recognise the emotion of every face in an image or image file, the closest first.
@@ -751,9 +776,9 @@ class Recognizer:
         _add_timings(timings, {"classification": _ms(t)})
         return c
 
-    @staticmethod
-    def _face_result(a: Analysis, c: Classification) -> FaceResult:
+    def _face_result(self, a: Analysis, c: Classification) -> FaceResult:
         pts_face = a.points.as_array()
+        probabilities = c.probabilities.get(emotion_stages.published_key(self.emotion_stage))
         pts_input = a.face.to_input(pts_face)
         return FaceResult(
             face=_face_dict(a.face),
@@ -764,6 +789,8 @@ class Recognizer:
             angles={k: round(v, 3) for k, v in a.parameters.as_dict()["angles"].items()},
             au_codes=c.au_codes,
             emotion=c.emotion,
+            probabilities=probabilities,
+            confidence=None if probabilities is None else probabilities[c.emotion],
             emotions=dict(c.emotions),
             emotion_by_angles=c.emotions["angles"],
             scores=c.scores,
@@ -802,6 +829,7 @@ class Recognizer:
         stages: Iterable[str] = ("fusion", "single"),
         emotion_stage: str = "thesis",
         fit_progress: Callable[[Iterable[str]], Iterable[str]] | None = None,
+        confidence: bool = True,
     ) -> TrainingReport:
         """Train the five SVMs on a labelled dataset (the training mode of Figure 6.3), and the
         emotion stages beyond the thesis (emrec.emotion).
@@ -816,6 +844,10 @@ class Recognizer:
         stages : the emotion stages to train beside the thesis's ("fusion", "single"); with
             "single" comes the regional AU stage (emrec.regional), which reads its features.
         emotion_stage : the stage whose answer is the model's Result.emotion.
+        confidence : with the single stage, fit the temperature that turns its scores into
+            probabilities (Result.probabilities) on folds of held-out persons (grouped) or faces
+            (emrec.emotion.single_confidence): five more trainings of that stage. False where only
+            the answers are wanted (the experiments and accuracy benchmarks): they are the same.
         progress : wraps the images as their features are extracted (e.g. tqdm); fit_progress
             wraps the names of the model's parts as each is fitted in turn (the four ROI SVMs,
             the emotion SVM, then the stages, "regional" last): the grid searches take most of a
@@ -865,7 +897,9 @@ class Recognizer:
         roi_svms = [f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS]
         # The regional AU stage reads the single stage's features, so it comes with that stage.
         parts = [*roi_svms, "emotion", *(s for s in ("fusion", "single") if s in stages_wanted),
-                 *(["regional"] if "single" in stages_wanted else [])]
+                 *(["regional"] if "single" in stages_wanted else []),
+                 *(["confidence"] if "single" in stages_wanted and confidence else [])]
+        calibration = {}
         for name in (fit_progress or iter)(parts):
             if name in roi_svms:
                 roi, kind = name.split("_")
@@ -888,9 +922,14 @@ class Recognizer:
                 table = emotion_stages.single_table(faces, single_blocks, template)
                 table_emotions = np.concatenate([emotions, emotions])
                 svms[name] = emotion_stages.fit_blocks(table, single_blocks, table_emotions, ", with mirrored faces")
-            else:
+            elif name == "regional":
                 regions = {roi: regional.region(len(faces[0].points), roi) for roi in ROIS}
                 svms.update(regional.train_regional(table, single_blocks, table_emotions, regions))
+            else:
+                calibration["single"] = emotion_stages.single_confidence(faces, emotions, groups, seed)
+                if calibration["single"] is None:
+                    log.warning("too few images per emotion to hold any out: the single stage gives no probabilities")
+                    del calibration["single"]
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,
@@ -903,6 +942,7 @@ class Recognizer:
             "single_features": None if single_blocks is None else list(single_blocks),
             "single_template": None if template is None else template.tolist(),
             "regional_regions": regions,
+            "confidence": calibration,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},
@@ -962,6 +1002,7 @@ class Recognizer:
         model = self._require_model()
         answers = PARAMETER_TYPES + tuple(s for s in ("fusion", "single") if s in model.svms)
         truth, predicted = [], {k: [] for k in answers}
+        probabilities = {k: [] for k in answers}
         # The AU codes' kinds: the thesis's ROI SVMs per parameter type, and the regional stage's.
         au_kinds = PARAMETER_TYPES + (("regional",) if "roi1_regional" in model.svms else ())
         roi_hits = {k: {r: 0 for r in ROIS} for k in au_kinds}
@@ -973,19 +1014,22 @@ class Recognizer:
                 failures.append(p.to_dict())
                 for k in answers:
                     predicted[k].append(FAILED)
+                    probabilities[k].append(None)
                 continue
             c = self.classify(p)
             for k in answers:
                 predicted[k].append(c.emotions.get(k, FAILED))
+                probabilities[k].append(c.probabilities.get(k))
             for k in au_kinds:
                 for roi in ROIS:
                     roi_hits[k][roi] += c.au_codes.get(k, {}).get(roi) == facs.ROI_CODES[roi][s.emotion]
         n = len(samples)
         evaluations = {k: evaluate(truth, predicted[k]) for k in answers}
         roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in au_kinds}
+        calibrations = {k: calibration(truth, probabilities[k]) for k in answers if any(probabilities[k])}
         return EvaluationReport(evaluations, roi_accuracy, failures,
                                 [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
-                                round(time.perf_counter() - t0, 3), n)
+                                round(time.perf_counter() - t0, 3), n, calibrations)
 
 
 def _failure_summary(failures: list[dict], shown: int = 10) -> str:

@@ -128,10 +128,12 @@ def write_steps(images: dict[str, np.ndarray], folder: str | Path, stem: str) ->
 def emotion_label(message: dict) -> str:
     """The closest face's label on the annotated image: the published emotion and, for the
     thesis's stage, its answer by angles beside it (as the thesis shows both); for another stage,
-    that stage's name, so that the thesis's answer by angles is not read as that stage's."""
+    its probability where it gives one ("happy 87% (single stage)") and that stage's name, so
+    that the thesis's answer by angles is not read as that stage's."""
     stage = message.get("emotion_stage", "thesis")
     detail = f"angles: {message['emotion_by_angles']}" if stage == "thesis" else f"{stage} stage"
-    return f"{message['emotion']} ({detail}){_fallback_note(message)}"
+    sure = f" {message['confidence']:.0%}" if message.get("confidence") is not None else ""
+    return f"{message['emotion']}{sure} ({detail}){_fallback_note(message)}"
 
 
 def other_face_label(face: dict) -> str:

@@ -37,6 +37,7 @@ from emrec.batch.runner import (RecognizerSpec, iter_chunk_rows, prepare_workers
                                 recognizer_options, to_pandas)
 from emrec.batch.store import META_NAME, ResultStore, read_store, store_files  # noqa: E402
 from emrec.cli import main  # noqa: E402
+from emrec.facs import EMOTIONS  # noqa: E402
 from emrec.points import POINT_IDS  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -155,6 +156,8 @@ def test_a_row_fills_every_column(schema, recognised):
     assert row["score_regional_roi2_1225"] == result.scores["regional"]["roi2"]["1225"]
     assert row["score_distances_emotion_happy"] == result.scores["distances"]["emotion"]["happy"]
     assert row["wrinkle_roi1"] == result.wrinkles["roi1"]
+    assert row["confidence"] == result.confidence and row[f"probability_{result.emotion}"] == result.confidence
+    assert sum(row[f"probability_{e}"] for e in EMOTIONS) == pytest.approx(1.0, abs=1e-3)
     assert row["distances_d01"] == result.distances["d01"] and "distances_wrinkle_roi1" not in row
     err = rows_table([error_row("y.jpg", "read image", "file is empty")], schema).to_pylist()[0]
     assert (err["success"], err["error_step"], err["emotion"], err["faces_found"]) == (False, "read image", None, None)

@@ -215,3 +215,16 @@ def test_bench_large_compares_one_step_and_halving_on_a_phone_photo(tmp_path):
         # the first neutral and the first smiling face, found at every size either way
         assert all(row["images"] == 2 and row["recognised"] == 1.0 and row["point_faces"] == 1 for row in rows.values())
         assert all(row["point_error"] < 0.2 for row in rows.values())
+
+
+@needs_london
+def test_bench_confidence_measures_the_shipped_models_probabilities_on_london(tmp_path):
+    res = _run_json(tmp_path, "bench_confidence", "--seeds", "0", "--limit", "2")
+    assert "taiwanese" not in res
+    rows = res["frl_london"]
+    assert set(rows) == {"model_landmarks.json, single", "model_contour.json, single"}
+    for row in rows.values():
+        assert 0 < row["n"] <= 4 and 0.0 <= row["ece"] <= 1.0 and 0.0 < row["mean_confidence"] <= 1.0
+        # Answered at a higher threshold: never more faces.
+        shares = [row["coverage"][t]["share"] for t in ("0.3", "0.5", "0.7", "0.9")]
+        assert shares == sorted(shares, reverse=True) and shares[0] <= 1.0

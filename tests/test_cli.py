@@ -60,13 +60,15 @@ def test_recognize_without_images_uses_the_shipped_sample():
     assert lines[0].startswith(f"{sample}: ")
     # The shipped model publishes the single-phase stage's emotion; the AU codes are the thesis's
     # SVMs', whose emotions the line names beside it.
-    m = re.match(rf"{re.escape(sample)}: (\w+) \(single stage; thesis: (\w+), angles: (\w+)\) "
+    # Its probability (emrec.emotion: the temperature fitted on held-out persons) comes first.
+    m = re.match(rf"{re.escape(sample)}: (\w+) \(probability (0\.\d\d|1\.00); single stage; thesis: (\w+), angles: (\w+)\) "
                  rf"AU codes ROI1 \d+ ROI2 \d+ \(angles: \d+, \d+; regional: (\d+), (\d+)\) .* ms$", lines[0])
     assert m, lines[0]
-    assert all(g in EMOTIONS for g in m.groups()[:3])
+    assert all(m[i] in EMOTIONS for i in (1, 3, 4))
     # The regional stage's codes (emrec.regional) are the library's, Table 5.3 codes.
     lib = Recognizer().recognize(sample)
-    assert (int(m[4]), int(m[5])) == (lib.au_codes["regional"]["roi1"], lib.au_codes["regional"]["roi2"])
+    assert (int(m[5]), int(m[6])) == (lib.au_codes["regional"]["roi1"], lib.au_codes["regional"]["roi2"])
+    assert float(m[2]) == pytest.approx(lib.confidence, abs=0.005)
     thesis = run("recognize", "--stage", "thesis")
     m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", thesis.stdout.strip())
     assert m and all(g in EMOTIONS for g in m.groups()), thesis.stdout
@@ -130,14 +132,16 @@ def test_recognize_several_faces_line_json_and_all_faces(two_faces_image):
     assert len(lib.faces) == 2
     line = run("recognize", two_faces)
     assert line.returncode == 0, line.stderr
-    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(single stage; thesis: {lib.emotions['distances']}, "
+    assert re.fullmatch(rf"{re.escape(str(two_faces))}: {lib.emotion} \(probability {lib.confidence:.2f}; single stage; "
+                        rf"thesis: {lib.emotions['distances']}, "
                         rf"angles: {lib.emotion_by_angles}\) .* ms\n", line.stdout), line.stdout
     every = run("recognize", "--all-faces", two_faces)
     assert every.returncode == 0, every.stderr
     lines = every.stdout.splitlines()
     assert len(lines) == 2, every.stdout
     for i, (text, face) in enumerate(zip(lines, lib.faces)):
-        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (single stage; "
+        assert text.startswith(f"{two_faces} face {i} {face.face['box']}: {face.emotion} (probability "
+                               f"{face.confidence:.2f}; single stage; "
                                f"thesis: {face.emotions['distances']}, angles: {face.emotion_by_angles}) AU codes")
     proc = run("recognize", "--json", two_faces)
     r = json.loads(proc.stdout)
@@ -323,6 +327,11 @@ def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
     single = accuracies[3][0]
     assert out.rstrip().endswith(f"the model's answer (single stage): accuracy {single}%"), out[-200:]
     assert re.search(r"^AU accuracy of the regional stage \(emrec.regional\): ROI1 [\d.]+%, ROI2 [\d.]+%$", out, re.M), out
+    # The probabilities of both stages that give them, measured against the labels.
+    assert re.search(r"^Probabilities of the single stage \(the model's answer\): expected calibration error "
+                     r"0\.\d{3}, log loss \d+\.\d{3}, mean probability of the answer 0\.\d\d against its accuracy "
+                     r"\d+\.\d\d% \(6 faces\)$", out, re.M), out
+    assert "Probabilities of the fusion stage:" in out
     thesis = run("evaluate", london_folder, "-q", "--stage", "thesis").stdout
     assert "Emotion by distances parameters (the thesis's stage) (the model's answer)" in thesis
 
@@ -345,7 +354,13 @@ def test_evaluate_json_and_plots(london_folder, tmp_path):
         assert matrix.trace() == pytest.approx(acc * 6)
     assert report["failures"] == [] and report["unlabelled"] == []
     pngs = sorted(p.name for p in plots.glob("*.png"))
-    assert pngs == ["confusion_angles.png", "confusion_distances.png", "confusion_fusion.png", "confusion_single.png", "roc.png"]
+    assert pngs == ["confusion_angles.png", "confusion_distances.png", "confusion_fusion.png", "confusion_single.png",
+                    "reliability.png", "roc.png"]
+    # The calibration of the stages with probabilities: its accuracy is the stage's.
+    assert set(report["calibration"]) == {"fusion", "single"}
+    for stage, c in report["calibration"].items():
+        assert c["n"] == 6 and c["accuracy"] == pytest.approx(report["accuracy"][stage])
+        assert sum(b["n"] for b in c["bins"]) == 6 and 0.0 <= c["ece"] <= 1.0
     for p in plots.glob("*.png"):
         img = cv2.imread(str(p))
         assert img is not None and min(img.shape[:2]) > 100

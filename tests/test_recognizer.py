@@ -178,8 +178,10 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
 
     rec.train(ds.subset(train_idx), grouped=True, folds=5, emotion_stage="single", fit_progress=fit_progress)
     assert fitted == ["roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion", "fusion", "single",
-                      "regional"]
-    assert set(rec.model.svms) == set(fitted) - {"regional"} | {"roi1_regional", "roi2_regional"}
+                      "regional", "confidence"]
+    assert set(rec.model.svms) == set(fitted) - {"regional", "confidence"} | {"roi1_regional", "roi2_regional"}
+    # The single stage's temperature, from folds of held-out training persons.
+    assert rec.model.metadata["confidence"]["single"]["grouped"]
     path = rec.model.save(tmp_path / "model.json")
     trained = Recognizer(path)
     assert trained.emotion_stage == "single"
@@ -198,6 +200,9 @@ def test_emotion_stages_with_landmarks_on_taiwanese(taiwanese, tmp_path):
     assert r.emotion == r.emotions["single"] and r.emotion_stage == "single"
     assert set(r.emotions) == {"distances", "angles", "fusion", "single"}
     assert max(r.scores["single"]["emotion"], key=r.scores["single"]["emotion"].get) == r.emotion
+    assert max(r.probabilities, key=r.probabilities.get) == r.emotion
+    # On the unseen persons the probabilities are near what they say (docs/confidence.md: 0.05 on 5 splits).
+    assert report.calibrations["single"].ece < 0.15, report.calibrations["single"]
     for roi, codes in (("roi1", ROI1_CODES), ("roi2", ROI2_CODES)):
         code, scores = r.au_codes["regional"][roi], r.scores["regional"][roi]
         assert code in codes.values() and max(scores, key=scores.get) == str(code)
@@ -361,6 +366,13 @@ def test_a_thesis_only_model_skips_the_canonical_face_and_can_be_retrained_with_
     assert thesis_only.parameters(FIXTURES / "london_001_neutral.jpg", canonical=True).canonical is not None
     assert set(thesis_only.recognize(FIXTURES / "london_001_neutral.jpg").emotions) == {"distances", "angles"}
     # The same recognizer trains the single-phase stage: its extraction makes the canonical face then.
-    thesis_only.train(small, fixed_parameters=True, stages=("single",), emotion_stage="single")
+    report = thesis_only.train(small, fixed_parameters=True, stages=("single",), emotion_stage="single")
     r = thesis_only.recognize(FIXTURES / "london_001_neutral.jpg")
     assert r.emotion_stage == "single" and r.emotion == r.emotions["single"]
+    # With its probabilities: the temperature fitted on folds of faces (the persons not given here).
+    confidence = thesis_only.model.metadata["confidence"]["single"]
+    assert not confidence["grouped"] and confidence["n_faces"] == report.n_images and r.confidence == max(r.probabilities.values())
+    # Without: the same answer, no probabilities.
+    thesis_only.train(small, fixed_parameters=True, stages=("single",), emotion_stage="single", confidence=False)
+    again = thesis_only.recognize(FIXTURES / "london_001_neutral.jpg")
+    assert again.emotion == r.emotion and again.probabilities is None and thesis_only.model.metadata["confidence"] == {}

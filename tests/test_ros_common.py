@@ -364,8 +364,9 @@ def test_worker_answers_a_path_like_the_thesis(recognizer):
     assert set(msg["points"]) == set(expected.points) and msg["header"] is None and msg["input"] == "path"
     assert msg["timings_ms"]["total"] > 0 and msg["timings_ms"]["queued"] >= 0
     # The annotated image's label names the published stage (the shipped model's: single).
-    assert steps.emotion_label(msg) == f"{expected.emotion} (single stage)"
-    assert steps.emotion_label({**msg, "emotion_stage": "thesis"}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
+    assert msg["confidence"] == expected.confidence and msg["probabilities"] == expected.probabilities
+    assert steps.emotion_label(msg) == f"{expected.emotion} {expected.confidence:.0%} (single stage)"
+    assert steps.emotion_label({**msg, "emotion_stage": "thesis", "confidence": None}) == f"{expected.emotion} (angles: {expected.emotion_by_angles})"
 
 
 def test_worker_posts_each_input_and_its_result_to_the_gui_feed(recognizer, bad_inputs):

@@ -559,11 +559,12 @@ def test_training_runs_in_the_background_and_swaps_the_model_on_success(taiwanes
             break
         time.sleep(0.05)
     assert status["state"] == "done", status
-    # The phases in order; the images are counted as they are read, then the model's eight parts
-    # as they are fitted (each count only grows); the finished job reports the images.
+    # The phases in order; the images are counted as they are read, then the model's nine parts
+    # as they are fitted (the single stage's confidence last; each count only grows); the
+    # finished job reports the images.
     assert [p for p, _, _ in seen] == sorted(p for p, _, _ in seen), seen
     assert all(d1 <= d2 for (p1, t1, d1), (p2, t2, d2) in zip(seen, seen[1:]) if (p1, t1) == (p2, t2)), seen
-    assert {t for _, t, _ in seen} <= {0, 21, 8}, seen
+    assert {t for _, t, _ in seen} <= {0, 21, 9}, seen
     assert status["progress"] == {"done": 21, "total": 21, "current": None}
     result = status["result"]
     # Some faces of the set lose a feature point; they are left out and listed, never dropped silently.

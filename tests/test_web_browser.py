@@ -228,6 +228,13 @@ def test_overview_upload_the_sample_and_see_the_emotion(page, sample_image, brow
     expect(page.locator("#emotion")).to_have_text(truth.emotion)
     expect(page.locator("#emotion-distances")).to_have_text(truth.emotions["distances"])
     expect(page.locator("#emotion-angles")).to_have_text(truth.emotion_by_angles)
+    # How sure: the stage's seven probabilities as bars, the answer's first, as wide as its share.
+    bars = page.locator("#probabilities .bar")
+    expect(bars).to_have_count(7)
+    assert bars.first.locator(".bar-name").text_content() == truth.emotion
+    assert bars.first.locator(".bar-value").text_content() == f"{truth.confidence:.2f}"
+    fill = page.eval_on_selector("#probabilities .bar-fill", "e => e.getBoundingClientRect().width / e.parentElement.getBoundingClientRect().width")
+    assert fill == pytest.approx(truth.confidence, abs=0.01)
     # Why: the regional stage's AUs of both regions, named (the sample smiles: AU12 in ROI2).
     aus = truth.aus["regional"]
     shown = page.text_content("#aus-regional")

@@ -24,6 +24,9 @@ face_detector                  string       who found the face: haar (the thesis
                                             (the fallback: where the cascade found none, or beside it; emrec.blazeface)
 emotion                        string       the emotion of the model's emotion stage (Result.emotion)
 emotion_stage                  string       that stage: thesis, fusion or single (emrec.emotion)
+confidence                     float64      the probability of emotion (Result.confidence); null where
+                                            the stage gives none (the thesis's, or an older model)
+probability_{emotion}          float64      that stage's probability of each of the seven emotions
 emotion_{answer}               string       every answer: by distances, by angles (the thesis's stage),
                                             fusion, single; null where the model lacks that stage
 au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25;
@@ -52,6 +55,7 @@ import pyarrow as pa
 
 from ..constants import EMOTION_STAGES
 from ..errors import StepError
+from ..facs import EMOTIONS
 from ..parameters import ANGLES, DISTANCES, PARAMETER_TYPES, ROIS
 from ..points import POINT_IDS
 
@@ -89,6 +93,8 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     ("face_detector", pa.string()),
     ("emotion", pa.string()),
     ("emotion_stage", pa.string()),
+    ("confidence", pa.float64()),
+    *((f"probability_{emotion}", pa.float64()) for emotion in EMOTIONS),
     *((f"emotion_{answer}", pa.string()) for answer in EMOTION_ANSWERS),
     *((f"au_code_{kind}_{roi}", pa.int64()) for kind in AU_KINDS for roi in ROIS),
     *((f"wrinkle_{roi}", pa.int8()) for roi in ROIS),
@@ -159,6 +165,9 @@ def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
     if error:
         return row
     row["emotion"] = face.emotion
+    row["confidence"] = face.confidence
+    for emotion, p in (face.probabilities or {}).items():
+        row[f"probability_{emotion}"] = p
     for answer in EMOTION_ANSWERS:
         row[f"emotion_{answer}"] = (face.emotions or {}).get(answer)
     for kind, codes in face.au_codes.items():

@@ -241,6 +241,20 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       $("emotion-label").textContent = `Emotion (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage})`;
       $("emotion-distances").textContent = (result.emotions && result.emotions.distances) || result.emotion;
       $("emotion-angles").textContent = result.emotion_by_angles;
+      // How sure: the stage's probability of each emotion (for persons it was not trained on),
+      // largest first, where the stage gives them (not the thesis's: its SVM votes).
+      const probabilities = result.probabilities;
+      show($("probabilities-figure"), Boolean(probabilities));
+      if (probabilities) {
+        $("probabilities").replaceChildren(...Object.entries(probabilities)
+          .sort((a, b) => b[1] - a[1])
+          .map(([emotion, p]) => {
+            const fill = el("span", { class: "bar-fill" });
+            fill.style.width = `${(100 * p).toFixed(1)}%`;  // the CSSOM: the page's CSP allows no style attributes
+            return el("div", { class: "bar" }, el("span", { class: "bar-name" }, emotion),
+                      el("span", { class: "bar-track" }, fill), el("span", { class: "bar-value" }, p.toFixed(2)));
+          }));
+      }
       // Why: the AUs the regional stage reads in each region, where the model has that stage.
       const regional = result.aus && result.aus.regional;
       show($("aus-figure"), Boolean(regional));
@@ -257,7 +271,8 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       renderDetailed(result, null);
       const others = result.faces ? result.faces.length - 1 : 0;
       const byFallback = others ? result.faces.slice(1).filter((f) => f.face.detector === "blazeface").length : 0;
-      setStatus(`Recognised ${result.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage}); ` +
+      setStatus(`Recognised ${result.emotion} (${STAGE_NAMES[result.emotion_stage] || result.emotion_stage}` +
+                (result.confidence != null ? `, probability ${result.confidence.toFixed(2)}` : "") + "); " +
                 `the thesis's SVMs: ${$("emotion-distances").textContent} (distance parameters), ` +
                 `${result.emotion_by_angles} (angle parameters)` +
                 (others ? ` of the closest face; ${others} more face${others > 1 ? "s" : ""} outlined in blue` +
