@@ -16,7 +16,10 @@ The single stage's scores are margins, not probabilities; its confidence (`proba
 their softmax at a temperature fitted on faces of persons held out of training (temperature
 scaling, C. Guo et al. 2017, "On Calibration of Modern Neural Networks"): one number, so the
 answer, the highest score, stays the same. The fusion stage is a multinomial logistic regression,
-whose scores are already log-odds (temperature 1).
+whose scores are already log-odds (temperature 1): a temperature fitted on its own held-out
+folds (its regression trained without each fold, on the same held-out ROI scores) made it as
+far under-confident as it is over-confident without one (exploration, two taiwanese splits:
+mean probability 0.40 for 49-56% right, ECE 0.09-0.15, against 0.11 at temperature 1 over five).
 """
 
 from __future__ import annotations

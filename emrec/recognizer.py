@@ -165,7 +165,7 @@ class Result:
         it was not trained on (the single stage's scores at the temperature fitted on held-out
         persons in training; the fusion stage's own; emrec.emotion); confidence the probability of
         emotion. None for the thesis's stage (its third SVM's scores are votes on an AU vector)
-        and for models trained before this emrec fitted the temperature.
+        and for the single stage of models trained before this emrec fitted the temperature.
     faces : every face recognised, a FaceResult each, largest (closest) first; faces[0] is the
         closest face, the same as the top-level fields. A face after the first whose step failed
         is there with its error, never raised (the closest face's failure is raised, as before).
@@ -638,12 +638,11 @@ class Recognizer:
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"the model's regional AU stage names no region it can read ({exc!r})") from None
         # The temperature of each stage whose scores become probabilities: the single stage's as
-        # fitted in training (models trained before it have none), the fusion stage's scores are a
-        # multinomial logistic regression's log-odds already.
-        self._temperatures = {stage: float(c["temperature"]) for stage, c in (md.get("confidence") or {}).items()
-                              if isinstance(c, dict) and c.get("temperature", 0) > 0}
-        if model is not None and "fusion" in model.svms:
-            self._temperatures["fusion"] = 1.0
+        # fitted in training (models trained before it have none); the fusion stage's scores are a
+        # multinomial logistic regression's log-odds already (emrec.emotion).
+        self._temperatures = {"fusion": 1.0} if model is not None and "fusion" in model.svms else {}
+        self._temperatures.update({stage: float(c["temperature"]) for stage, c in (md.get("confidence") or {}).items()
+                                   if isinstance(c, dict) and c.get("temperature", 0) > 0})
 
     def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
         """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.
@@ -899,7 +898,7 @@ class Recognizer:
         parts = [*roi_svms, "emotion", *(s for s in ("fusion", "single") if s in stages_wanted),
                  *(["regional"] if "single" in stages_wanted else []),
                  *(["confidence"] if "single" in stages_wanted and confidence else [])]
-        calibration = {}
+        confidences = {}
         for name in (fit_progress or iter)(parts):
             if name in roi_svms:
                 roi, kind = name.split("_")
@@ -926,10 +925,11 @@ class Recognizer:
                 regions = {roi: regional.region(len(faces[0].points), roi) for roi in ROIS}
                 svms.update(regional.train_regional(table, single_blocks, table_emotions, regions))
             else:
-                calibration["single"] = emotion_stages.single_confidence(faces, emotions, groups, seed)
-                if calibration["single"] is None:
+                fitted = emotion_stages.single_confidence(faces, emotions, groups, seed)
+                if fitted is None:
                     log.warning("too few images per emotion to hold any out: the single stage gives no probabilities")
-                    del calibration["single"]
+                else:
+                    confidences["single"] = fitted
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,
@@ -942,7 +942,7 @@ class Recognizer:
             "single_features": None if single_blocks is None else list(single_blocks),
             "single_template": None if template is None else template.tolist(),
             "regional_regions": regions,
-            "confidence": calibration,
+            "confidence": confidences,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),
                            "n_failed": len(failures), "per_emotion": counts,
                            "n_persons": len({s.subject for s, _ in rows if s.subject})},

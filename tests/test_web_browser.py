@@ -377,6 +377,11 @@ def test_evaluation_shows_accuracy_confusion_matrices_and_roc(page, data_root, b
     for kind in ("distances", "angles", "regional"):
         assert re.fullmatch(r"\d+\.\d\d % / \d+\.\d\d %", page.text_content(f"#au-accuracy-{kind}"))
     expect(result).to_contain_text("AU accuracy ROI1 / ROI2, by the region's appearance (regional stage)")
+    # The probabilities of the stages that give them, against how often those answers are right.
+    for kind in ("fusion", "single"):
+        assert re.fullmatch(r"calibration error [01]\.\d{3}; mean probability [01]\.\d\d for \d+\.\d\d % right",
+                            page.text_content(f"#calibration-{kind}"))
+    assert page.locator("#calibration-distances").count() == 0  # the thesis's stage votes
     tables = page.locator("table.confusion")
     expect(tables).to_have_count(4)
     for i, label in enumerate(labels):

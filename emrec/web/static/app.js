@@ -507,7 +507,12 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       // thesis's ROI SVMs by each parameter type, and the regional stage where the model has it.
       ...Object.keys(AU_KIND_NAMES).filter((k) => r.roi_accuracy[k]).map((k) => el("div", {},
         el("dt", {}, `AU accuracy ROI1 / ROI2, ${AU_KIND_NAMES[k]}`),
-        el("dd", { id: `au-accuracy-${k}` }, `${percent(r.roi_accuracy[k].roi1)} / ${percent(r.roi_accuracy[k].roi2)}`))));
+        el("dd", { id: `au-accuracy-${k}` }, `${percent(r.roi_accuracy[k].roi1)} / ${percent(r.roi_accuracy[k].roi2)}`))),
+      // How far the stages' probabilities mean what they say (expected calibration error, 0: exactly).
+      ...kinds.filter((k) => r.calibration && r.calibration[k]).map((k) => el("div", {},
+        el("dt", {}, `Probabilities, ${EVALUATED[k]}`),
+        el("dd", { id: `calibration-${k}` }, `calibration error ${r.calibration[k].ece.toFixed(3)}; mean probability ` +
+          `${r.calibration[k].mean_confidence.toFixed(2)} for ${percent(r.calibration[k].accuracy)} right`))));
     const matrices = $("confusion-matrices");
     matrices.replaceChildren();
     for (const k of kinds) matrices.append(confusionTable(r.evaluations[k], label(k)));
