@@ -6,7 +6,7 @@
   --seeds splits, the default backend (landmarks, aligned). Each split's training
   (Recognizer.train) fits the single stage's temperature on persons held out of its own training
   half; the test half's persons were never seen. Per stage that gives probabilities (single,
-  fusion): accuracy, mean probability of the answer, log loss and expected calibration error
+  fusion, and the regional stage's AU codes per ROI against the posed emotion's, Table 5.3): accuracy, mean probability of the answer, log loss and expected calibration error
   (emrec.evaluation.calibration), and, as the baseline of the same run, the single stage's scores
   through a softmax at temperature 1 (what its margins say without the fitted temperature). The
   ROI SVMs take the thesis's fixed C and gamma (Table 6.5) instead of a grid search, to keep the
@@ -36,26 +36,34 @@ import numpy as np
 from emrec import Recognizer, load_dataset
 from emrec.atomic import write_text_atomically
 from emrec.datasets import person_split
-from emrec.emotion import probabilities
+from emrec.confidence import probabilities
 from emrec.errors import StepError
 from emrec.evaluation import Calibration, calibration, plot_reliability
+from emrec.facs import ROI_CODES
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared" / "datasets"
 THRESHOLDS = (0.3, 0.5, 0.7, 0.9)
 #: The baseline: the single stage's scores at temperature 1.
 BASELINE = "single, temperature 1"
+ROIS = ("roi1", "roi2")
 
 
-def split_probabilities(rec: Recognizer, ds, features: dict, seed: int) -> tuple[list[str], dict[str, list]]:
-    """Train on one 55/45 split's training persons; the test faces' true emotions and, per stage,
-    their probabilities (None where a step failed)."""
+def au_truth(emotion: str) -> dict[str, str]:
+    """{"regional roi1": code, ...}: the AU code of each ROI of a posed emotion (Table 5.3)."""
+    return {f"regional {roi}": str(ROI_CODES[roi][emotion]) for roi in ROIS}
+
+
+def split_probabilities(rec: Recognizer, ds, features: dict, seed: int) -> tuple[dict[str, list], dict[str, list]]:
+    """Train on one 55/45 split's training persons; per stage (and regional ROI) the test faces'
+    true classes and their probabilities (None where a step failed)."""
     train_idx, test_idx = person_split(ds, 0.55, seed)
     rec.train(ds.subset(train_idx), features=features, grouped=True, seed=seed, fixed_parameters=True,
               emotion_stage="single")
-    truth, probs = [], {"single": [], "fusion": [], BASELINE: []}
+    truth, probs = {}, {"single": [], "fusion": [], BASELINE: [], **{f"regional {roi}": [] for roi in ROIS}}
     for s in ds.subset(test_idx).samples:
-        truth.append(s.emotion)
+        for name, label in {"single": s.emotion, "fusion": s.emotion, BASELINE: s.emotion, **au_truth(s.emotion)}.items():
+            truth.setdefault(name, []).append(label)
         p = features[s.path]
         if isinstance(p, StepError):
             for v in probs.values():
@@ -66,18 +74,24 @@ def split_probabilities(rec: Recognizer, ds, features: dict, seed: int) -> tuple
         probs["fusion"].append(c.probabilities["fusion"])
         scores = c.scores["single"]["emotion"]
         probs[BASELINE].append(dict(zip(scores, probabilities(np.array(list(scores.values())), 1.0))))
+        for roi in ROIS:
+            probs[f"regional {roi}"].append(c.au_probabilities[roi])
     return truth, probs
 
 
-def london_probabilities(rec: Recognizer, root: Path, limit: int | None) -> tuple[list[str], list]:
-    truth, probs = [], []
+def london_probabilities(rec: Recognizer, root: Path, limit: int | None) -> tuple[dict[str, list], dict[str, list]]:
+    """Per stage ("single", "regional roi1", "regional roi2") the true classes and probabilities."""
+    truth, probs = {}, {}
     for folder, emotion in (("neutral", "neutral"), ("smiling", "happy")):
         for image in sorted((root / folder).glob("*.jpg"))[:limit]:
-            truth.append(emotion)
             try:
-                probs.append(rec.recognize(image, max_faces=1).probabilities)
+                r = rec.recognize(image, max_faces=1)
+                found = {"single": r.probabilities, **{f"regional {roi}": r.au_probabilities[roi] for roi in ROIS}}
             except StepError:
-                probs.append(None)
+                found = {}
+            for name, label in {"single": emotion, **au_truth(emotion)}.items():
+                truth.setdefault(name, []).append(label)
+                probs.setdefault(name, []).append(found.get(name))
     return truth, probs
 
 
@@ -87,11 +101,12 @@ def summary(c: Calibration) -> dict:
 
 
 def print_rows(rows: dict[str, dict]) -> None:
-    head = "".join(f"  >= {t:<4g}     " for t in THRESHOLDS)
-    print(f"  {'':34s} {'acc':>7s} {'mean p':>7s} {'log loss':>8s} {'ECE':>6s}   answered / right at p {head}")
+    width = max(map(len, rows))
+    head = "".join(f"  p >= {t:<4g}  " for t in THRESHOLDS)
+    print(f"  {'':{width}s} {'acc':>7s} {'mean p':>7s} {'log loss':>8s} {'ECE':>6s}  answered / right at {head}")
     for name, r in rows.items():
         cov = "".join(f"  {r['coverage'][str(t)]['share']:4.0%} / {r['coverage'][str(t)]['accuracy']:4.0%}" for t in THRESHOLDS)
-        print(f"  {name:34s} {r['accuracy']:7.2%} {r['mean_confidence']:7.3f} {r['log_loss']:8.3f} {r['ece']:6.3f}  {cov}")
+        print(f"  {name:{width}s} {r['accuracy']:7.2%} {r['mean_confidence']:7.3f} {r['log_loss']:8.3f} {r['ece']:6.3f}  {' ' * 20}{cov}")
 
 
 def main() -> int:
@@ -111,19 +126,20 @@ def main() -> int:
         features = {s.path: p for s, p in rec.extract_all(ds.samples, canonical=True)}
         print(f"== taiwanese, 55/45 by person, {args.seeds} seeds, landmarks aligned "
               f"(features {time.perf_counter() - t:.0f} s) ==", flush=True)
-        truth, probs = [], {}
+        truth, probs = {}, {}
         temperatures = []
         for seed in range(args.seeds):
             t_seed, p_seed = split_probabilities(rec, ds, features, seed)
             temperatures.append(rec.model.metadata["confidence"]["single"]["temperature"])
-            truth += t_seed
-            for k, v in p_seed.items():
-                probs.setdefault(k, []).extend(v)
-            print(f"  seed {seed}: temperature {temperatures[-1]:.3f}", flush=True)
-        pooled = {k: calibration(truth, v) for k, v in probs.items()}
+            for k in p_seed:
+                truth.setdefault(k, []).extend(t_seed[k])
+                probs.setdefault(k, []).extend(p_seed[k])
+            print(f"  seed {seed}: temperatures " + ", ".join(f"{n} {c['temperature']:.3f}" for n, c in
+                                                          rec.model.metadata["confidence"].items()), flush=True)
+        pooled = {k: calibration(truth[k], v) for k, v in probs.items()}
         rows = {k: summary(c) for k, c in pooled.items()}
-        print(f"  (pooled test faces of the {args.seeds} splits; the fitted temperatures "
-              f"{min(temperatures):.3f}-{max(temperatures):.3f})")
+        print(f"  (pooled test faces of the {args.seeds} splits; the single stage's fitted temperatures "
+              f"{min(temperatures):.3f}-{max(temperatures):.3f}; regional: the ROI's AU code of the posed emotion, Table 5.3)")
         print_rows(rows)
         ratio = pooled["single"].ece / pooled[BASELINE].ece
         print(f"  the single stage's ECE with its temperature / at temperature 1: {ratio:.3f}")
@@ -138,9 +154,12 @@ def main() -> int:
         rows = {}
         for points in ("landmarks", "contour"):
             rec = Recognizer(points=points).warm_up()
-            c = calibration(*london_probabilities(rec, london, args.limit))
-            rows[f"{rec.model_path.name}, single"] = summary(c)
-            curves[f"frl_london, {rec.model_path.name}"] = c
+            truth, probs = london_probabilities(rec, london, args.limit)
+            for stage in probs:
+                c = calibration(truth[stage], probs[stage])
+                rows[f"{rec.model_path.name}, {stage}"] = summary(c)
+                if stage == "single":
+                    curves[f"frl_london, {rec.model_path.name}"] = c
         print_rows(rows)
         out["frl_london"] = rows
     else:

@@ -200,7 +200,8 @@ def _face_line(face, stage: str = "thesis") -> str:
     """'happy (angles: happy) AU codes ROI1 ... ROI2 ...' of a Result or FaceResult, or its error.
 
     The AU codes are the thesis's ROI SVMs' (by distances, then by angles), then the regional
-    stage's where the model has it (emrec.regional: "regional: 6, 1225"). Where the published
+    stage's where the model has it (emrec.regional: "regional: 6 at 0.30, 1225 at 0.65", each
+    with its probability where the model has its temperature, emrec.confidence). Where the published
     emotion is another stage's (stage), the line says so and gives the emotion the thesis's SVMs
     read from those AU codes, so that an answer and AU codes that disagree are not taken for one
     reading ('happy (single stage; thesis: angry, angles: happy) AU codes ...'). Where the stage
@@ -213,7 +214,9 @@ def _face_line(face, stage: str = "thesis") -> str:
     if face.confidence is not None:
         which = f"probability {face.confidence:.2f}; {which}"
     r = face.au_codes.get("regional")
-    regional = f"; regional: {r['roi1']}, {r['roi2']}" if r else ""
+    # Each ROI's regional code with its probability where the model has it ("6 at 0.30").
+    sure = {roi: f" at {face.au_probabilities[roi][str(r[roi])]:.2f}" if face.au_probabilities else "" for roi in r or ()}
+    regional = f"; regional: {r['roi1']}{sure['roi1']}, {r['roi2']}{sure['roi2']}" if r else ""
     # A face only the fallback detector found is one the cascade couldn't see whole (a mask?):
     # its answer may be read from an occluded face (docs/occlusion.md), so the line says so.
     fallback = "; face found by the fallback detector" if face.face.get("detector") == "blazeface" else ""
@@ -260,6 +263,9 @@ def cmd_train(args) -> int:
     for name, info in report.svms.items():
         cv = f", CV accuracy {info['cv_accuracy']:.3f}" if info["cv_accuracy"] is not None else ""
         print(f"  {name:15s} C={info['C']:<8g} gamma={info['gamma']:<9g} {info['selection']}{cv}")
+    for name, c in rec.model.metadata.get("confidence", {}).items():
+        print(f"  {name:15s} probabilities at temperature {c['temperature']:.3f}, fitted on {c['folds']} "
+              f"{'person-grouped ' if c['grouped'] else ''}held-out folds (log loss {c['held_out_log_loss']:.3f})")
     return 0
 
 

@@ -12,21 +12,13 @@
   logits of a pretrained expression CNN on the Haar face (emrec.expression_cnn), trained on the
   faces and their mirror images.
 
-The single stage's scores are margins, not probabilities; its confidence (`probabilities`) is
-their softmax at a temperature fitted on faces of persons held out of training (temperature
-scaling, C. Guo et al. 2017, "On Calibration of Modern Neural Networks"): one number, so the
-answer, the highest score, stays the same. The fusion stage is a multinomial logistic regression,
-whose scores are already log-odds (temperature 1): a temperature fitted on its own held-out
-folds (its regression trained without each fold, on the same held-out ROI scores) made it as
-far under-confident as it is over-confident without one (exploration, two taiwanese splits:
-mean probability 0.40 for 49-56% right, ECE 0.09-0.15, against 0.11 at temperature 1 over five).
+How sure each stage is: emrec.confidence.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize_scalar
-from scipy.special import log_softmax, softmax
+from scipy.special import log_softmax
 from sklearn.base import clone
 from sklearn.linear_model import LogisticRegression
 from sklearn.model_selection import (
@@ -94,8 +86,6 @@ SINGLE_BLOCKS_BEFORE_GABOR = ("shape", "hog")
 FUSION_C = 1.0
 #: Folds of the held-out ROI scores the fusion stage trains on.
 FUSION_FOLDS = 5
-#: Folds of the held-out single-stage scores its temperature is fitted on (person-grouped).
-CONFIDENCE_FOLDS = 5
 
 
 def published_key(stage: str) -> str:
@@ -203,11 +193,11 @@ def single_template(faces: list[CanonicalFace], blocks: tuple[str, ...]) -> np.n
 def held_out_scores(svm: TrainedSVM, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, seed: int) -> np.ndarray:
     """Each row's scores by a copy of `svm` (same C and gamma) trained without the row's fold
     (person-grouped folds where the persons are known)."""
-    cv, groups = _folds(y, groups, FUSION_FOLDS, seed)
+    cv, groups = person_folds(y, groups, FUSION_FOLDS, seed)
     return cross_val_predict(clone(svm.svc), X, y, groups=groups, cv=cv, method="decision_function")
 
 
-def _folds(y: np.ndarray, groups: np.ndarray | None, n_folds: int, seed: int):
+def person_folds(y: np.ndarray, groups: np.ndarray | None, n_folds: int, seed: int):
     """(splitter, groups): stratified folds, at most n_folds and at least 2, person-grouped where
     the persons are known and enough (groups None otherwise)."""
     _, counts = np.unique(y, return_counts=True)
@@ -223,62 +213,3 @@ def train_fusion(Z: np.ndarray, emotions: np.ndarray) -> TrainedSVM:
                       ("fuse", LogisticRegression(C=FUSION_C, class_weight="balanced", max_iter=5000))])
     model.fit(Z, emotions)
     return TrainedSVM(model, FUSION_C, 0.0, f"fixed C, multinomial logistic regression on {FUSION_FOLDS}-fold held-out ROI scores", None)
-
-
-def probabilities(scores: np.ndarray, temperature: float) -> np.ndarray:
-    """softmax(scores / temperature) along the last axis: a stage's scores as probabilities."""
-    return softmax(np.asarray(scores, dtype=np.float64) / temperature, axis=-1)
-
-
-def fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:
-    """The temperature T whose softmax(scores / T) gives the labels (indices of the score columns)
-    the least negative log-likelihood. Searched as log T in [-5, 5] (T from 0.007 to 148).
-    scikit-learn's own (CalibratedClassifierCV(method="temperature")) refits clones of the stage
-    on its folds, which would drop the single stage's block weights and shape-free template
-    (_block_scaler, single_template); its temperature class is private. The minimisation is this."""
-    scores, labels = np.asarray(scores, dtype=np.float64), np.asarray(labels)
-
-    def nll(log_t: float) -> float:
-        return float(-log_softmax(scores / np.exp(log_t), axis=1)[np.arange(len(labels)), labels].mean())
-
-    return float(np.exp(minimize_scalar(nll, bounds=(-5.0, 5.0), method="bounded").x))
-
-
-def held_out_single_scores(faces: list[CanonicalFace], y: np.ndarray, groups: np.ndarray | None,
-                           seed: int) -> tuple[np.ndarray, dict] | None:
-    """Each face's single-stage scores (columns: the sorted emotions) by a single stage trained
-    as train_single does (its template from the fold's faces, with mirror images) without the
-    face's fold, person-grouped where the persons are known; and the folds ({"folds",
-    "grouped"}). None where a class has fewer than two faces, or a fold would train without one."""
-    y = np.asarray(y)
-    classes, counts = np.unique(y, return_counts=True)
-    if counts.min() < 2:
-        return None
-    cv, groups = _folds(y, groups, CONFIDENCE_FOLDS, seed)
-    blocks = single_blocks(len(faces[0].points))
-    held_out = np.zeros((len(faces), len(classes)))
-    for train_idx, test_idx in cv.split(y, y, groups):
-        if len(np.unique(y[train_idx])) < len(classes):  # a grouped fold took a class's every person
-            return None
-        fold = [faces[i] for i in train_idx]
-        template = single_template(fold, blocks)
-        svm = train_single(fold, y[train_idx], blocks=blocks, template=template)
-        held_out[test_idx] = svm.svc.decision_function(np.vstack([single_vector(faces[i], blocks, template)
-                                                                  for i in test_idx]))
-    return held_out, {"folds": cv.get_n_splits(), "grouped": groups is not None}
-
-
-def single_confidence(faces: list[CanonicalFace], y: np.ndarray, groups: np.ndarray | None, seed: int) -> dict | None:
-    """The single stage's confidence as the model's metadata "confidence"["single"] keeps it: the
-    temperature of its scores fitted on held-out folds (held_out_single_scores), with the folds
-    and what the held-out faces gave at it; None where the set is too small to hold faces out."""
-    held = held_out_single_scores(faces, y, groups, seed)
-    if held is None:
-        return None
-    scores, folds = held
-    labels = np.searchsorted(np.unique(y), y)
-    temperature = fit_temperature(scores, labels)
-    p = probabilities(scores, temperature)
-    return {"temperature": round(temperature, 6), **folds, "n_faces": len(labels),
-            "held_out_accuracy": round(float(np.mean(p.argmax(axis=1) == labels)), 4),
-            "held_out_log_loss": round(float(-np.log(p[np.arange(len(labels)), labels]).mean()), 4)}

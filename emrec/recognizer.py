@@ -30,6 +30,7 @@ from .imageio import ImageInput, load
 from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
 from .canonical import canonical_face
+from . import confidence as stage_confidence
 from . import emotion as emotion_stages
 from . import regional
 from .parameters import PARAMETER_TYPES, ROIS, Parameters, extract_parameters
@@ -92,13 +93,15 @@ class Classification:
     scores: dict[str, dict[str, dict]]
     emotion: str = ""  # the answer of the selected emotion stage
     #: {stage: {emotion: probability}} of the stages whose scores the model can turn into
-    #: probabilities ("single" where it was trained with its confidence, "fusion"; emrec.emotion).
+    #: probabilities ("single" where it was trained with its confidence, "fusion"; emrec.confidence).
     probabilities: dict[str, dict[str, float]] = field(default_factory=dict)
+    #: {roi: {code: probability}} of the regional AU stage's codes, where the model has its confidence
+    au_probabilities: dict[str, dict[str, float]] = field(default_factory=dict)
 
 
 #: The fields of a face's recognition, in a Result and in each of its faces (and their JSON order).
-FACE_FIELDS = ("emotion", "confidence", "probabilities", "emotions", "emotion_by_angles", "au_codes", "face", "points",
-               "points_face", "wrinkles", "distances", "angles", "scores")
+FACE_FIELDS = ("emotion", "confidence", "probabilities", "emotions", "emotion_by_angles", "au_codes", "au_probabilities",
+               "face", "points", "points_face", "wrinkles", "distances", "angles", "scores")
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,7 @@ class FaceResult:
     error: dict | None = None
     probabilities: dict[str, float] | None = None
     confidence: float | None = None
+    au_probabilities: dict[str, dict[str, float]] | None = None
 
     @property
     def ok(self) -> bool:
@@ -166,6 +170,9 @@ class Result:
         persons in training; the fusion stage's own; emrec.emotion); confidence the probability of
         emotion. None for the thesis's stage (its third SVM's scores are votes on an AU vector)
         and for the single stage of models trained before this emrec fitted the temperature.
+        au_probabilities : {roi: {code: probability}} of the regional stage's AU codes (its
+        au_codes["regional"] is each ROI's most probable), fitted as the single stage's; None
+        where the model has no such stage or temperature.
     faces : every face recognised, a FaceResult each, largest (closest) first; faces[0] is the
         closest face, the same as the top-level fields. A face after the first whose step failed
         is there with its error, never raised (the closest face's failure is raised, as before).
@@ -199,6 +206,7 @@ class Result:
     emotions: dict[str, str] = field(default_factory=dict)
     probabilities: dict[str, float] | None = None
     confidence: float | None = None
+    au_probabilities: dict[str, dict[str, float]] | None = None
     steps: dict[str, np.ndarray] | None = field(default=None, repr=False, compare=False)
     image: np.ndarray | None = field(default=None, repr=False, compare=False)
     detectors: tuple[str, ...] = ()
@@ -254,6 +262,11 @@ class EvaluationReport:
             "evaluations": {k: e.to_dict() for k, e in self.evaluations.items()},
             "failures": self.failures, "unlabelled": self.unlabelled,
         }
+
+
+def _per_class(classes, values) -> dict[str, float]:
+    """{class label: value} of an SVM's scores or probabilities, to 4 decimals (Result.scores)."""
+    return {str(c): round(float(v), 4) for c, v in zip(classes, values)}
 
 
 def _ms(t0: float) -> float:
@@ -637,9 +650,9 @@ class Recognizer:
                                       for roi in ROIS if f"{roi}_regional" in (model.svms if model else {})}
         except (KeyError, TypeError, ValueError) as exc:
             raise ModelError(f"the model's regional AU stage names no region it can read ({exc!r})") from None
-        # The temperature of each stage whose scores become probabilities: the single stage's as
-        # fitted in training (models trained before it have none); the fusion stage's scores are a
-        # multinomial logistic regression's log-odds already (emrec.emotion).
+        # The temperature of each SVM whose scores become probabilities: the single and regional
+        # stages' as fitted in training (models trained before it have none); the fusion stage's
+        # scores are a multinomial logistic regression's log-odds already (emrec.confidence).
         self._temperatures = {"fusion": 1.0} if model is not None and "fusion" in model.svms else {}
         self._temperatures.update({stage: float(c["temperature"]) for stage, c in (md.get("confidence") or {}).items()
                                    if isinstance(c, dict) and c.get("temperature", 0) > 0})
@@ -653,7 +666,7 @@ class Recognizer:
         if key not in self._emotion_cache:
             svm = self._require_model().svms["emotion"]
             v = facs.au_vector(roi1_code, roi2_code)
-            scores = {str(c): round(float(s), 4) for c, s in zip(svm.classes, svm.scores(v)[0])}
+            scores = _per_class(svm.classes, svm.scores(v)[0])
             self._emotion_cache[key] = (str(svm.predict(v)[0]), scores)
         return self._emotion_cache[key]
 
@@ -674,7 +687,7 @@ class Recognizer:
         model = self._require_model()
         scaled = model.metadata.get("scaled", True)
         averaged = model.metadata.get("symmetric", "separate") == "averaged"
-        au_codes, emotions, scores, raw, probabilities = {}, {}, {}, {}, {}
+        au_codes, emotions, scores, raw, probabilities, au_probabilities = {}, {}, {}, {}, {}, {}
         for kind in PARAMETER_TYPES:
             au_codes[kind], scores[kind] = {}, {}
             for roi in ROIS:
@@ -683,7 +696,7 @@ class Recognizer:
                 label, values = svm.predict_with_scores(x)
                 raw[f"{roi}_{kind}"] = values
                 au_codes[kind][roi] = int(label[0])
-                scores[kind][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
+                scores[kind][roi] = _per_class(svm.classes, values[0])
             emotions[kind], scores[kind]["emotion"] = self._interpret(au_codes[kind]["roi1"], au_codes[kind]["roi2"])
         single_blocks, template = self._single_input
         parts = None  # the single stage's features, which the regional AU stage reads too
@@ -696,21 +709,24 @@ class Recognizer:
                 svm = model.svms[stage]
                 label, values = svm.predict_with_scores(make_input())
                 emotions[stage] = str(label[0])
-                scores[stage] = {"emotion": {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}}
+                scores[stage] = {"emotion": _per_class(svm.classes, values[0])}
                 if stage in self._temperatures:
-                    p = emotion_stages.probabilities(values[0], self._temperatures[stage])
-                    probabilities[stage] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, p)}
+                    p = stage_confidence.probabilities(values[0], self._temperatures[stage])
+                    probabilities[stage] = _per_class(svm.classes, p)
         if parts is not None and self._regional_columns:
             au_codes["regional"], scores["regional"] = {}, {}
             for roi, columns in self._regional_columns.items():
                 svm = model.svms[f"{roi}_regional"]
                 label, values = svm.predict_with_scores(regional.regional_vector(parts, columns)[None, :])
                 au_codes["regional"][roi] = int(label[0])
-                scores["regional"][roi] = {str(c): round(float(v), 4) for c, v in zip(svm.classes, values[0])}
+                scores["regional"][roi] = _per_class(svm.classes, values[0])
+                if f"{roi}_regional" in self._temperatures:
+                    p = stage_confidence.probabilities(values[0], self._temperatures[f"{roi}_regional"])
+                    au_probabilities[roi] = _per_class(svm.classes, p)
         key = emotion_stages.published_key(self.emotion_stage)
         if key not in emotions:
             raise ModelError(f"the model gives no {self.emotion_stage!r} emotion for this face")
-        return Classification(au_codes, emotions, scores, emotions[key], probabilities)
+        return Classification(au_codes, emotions, scores, emotions[key], probabilities, au_probabilities)
 
     def recognize(self, image: ImageInput, *, steps: bool = False, max_faces: int | None = None) -> Result:
         """Recognise the emotion of every face in an image or image file, the closest first.
@@ -787,6 +803,7 @@ class Recognizer:
             distances={k: round(v, 3) for k, v in a.parameters.as_dict()["distances"].items()},
             angles={k: round(v, 3) for k, v in a.parameters.as_dict()["angles"].items()},
             au_codes=c.au_codes,
+            au_probabilities=c.au_probabilities or None,
             emotion=c.emotion,
             probabilities=probabilities,
             confidence=None if probabilities is None else probabilities[c.emotion],
@@ -843,10 +860,11 @@ class Recognizer:
         stages : the emotion stages to train beside the thesis's ("fusion", "single"); with
             "single" comes the regional AU stage (emrec.regional), which reads its features.
         emotion_stage : the stage whose answer is the model's Result.emotion.
-        confidence : with the single stage, fit the temperature that turns its scores into
-            probabilities (Result.probabilities) on folds of held-out persons (grouped) or faces
-            (emrec.emotion.single_confidence): five more trainings of that stage. False where only
-            the answers are wanted (the experiments and accuracy benchmarks): they are the same.
+        confidence : with the single stage, fit the temperatures that turn its and the regional
+            stage's scores into probabilities (Result.probabilities, au_probabilities) on folds of
+            held-out persons (grouped) or faces (emrec.confidence): five more trainings of both.
+            False where only the answers are wanted (the experiments and accuracy benchmarks):
+            they are the same.
         progress : wraps the images as their features are extracted (e.g. tqdm); fit_progress
             wraps the names of the model's parts as each is fitted in turn (the four ROI SVMs,
             the emotion SVM, then the stages, "regional" last): the grid searches take most of a
@@ -925,11 +943,9 @@ class Recognizer:
                 regions = {roi: regional.region(len(faces[0].points), roi) for roi in ROIS}
                 svms.update(regional.train_regional(table, single_blocks, table_emotions, regions))
             else:
-                fitted = emotion_stages.single_confidence(faces, emotions, groups, seed)
-                if fitted is None:
+                confidences = stage_confidence.fit_confidence(faces, emotions, groups, seed, regions)
+                if not confidences:
                     log.warning("too few images per emotion to hold any out: the single stage gives no probabilities")
-                else:
-                    confidences["single"] = fitted
         counts = {e: int((emotions == e).sum()) for e in facs.EMOTIONS}
         self.model = EmrecModel(svms, {
             "points": self.points,

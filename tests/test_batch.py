@@ -153,6 +153,7 @@ def test_a_row_fills_every_column(schema, recognised):
     assert [row[f"x_{p}"] for p in POINT_IDS] == [result.points[p][0] for p in POINT_IDS]
     assert row["au_code_angles_roi2"] == result.au_codes["angles"]["roi2"]
     assert row["au_code_regional_roi1"] == result.au_codes["regional"]["roi1"]
+    assert row["au_probability_regional_roi2"] == result.au_probabilities["roi2"][str(result.au_codes["regional"]["roi2"])]
     assert row["score_regional_roi2_1225"] == result.scores["regional"]["roi2"]["1225"]
     assert row["score_distances_emotion_happy"] == result.scores["distances"]["emotion"]["happy"]
     assert row["wrinkle_roi1"] == result.wrinkles["roi1"]

@@ -222,7 +222,8 @@ def test_bench_confidence_measures_the_shipped_models_probabilities_on_london(tm
     res = _run_json(tmp_path, "bench_confidence", "--seeds", "0", "--limit", "2")
     assert "taiwanese" not in res
     rows = res["frl_london"]
-    assert set(rows) == {"model_landmarks.json, single", "model_contour.json, single"}
+    assert set(rows) == {f"model_{points}.json, {stage}" for points in ("landmarks", "contour")
+                         for stage in ("single", "regional roi1", "regional roi2")}
     for row in rows.values():
         assert 0 < row["n"] <= 4 and 0.0 <= row["ece"] <= 1.0 and 0.0 < row["mean_confidence"] <= 1.0
         # Answered at a higher threshold: never more faces.

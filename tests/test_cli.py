@@ -62,12 +62,16 @@ def test_recognize_without_images_uses_the_shipped_sample():
     # SVMs', whose emotions the line names beside it.
     # Its probability (emrec.emotion: the temperature fitted on held-out persons) comes first.
     m = re.match(rf"{re.escape(sample)}: (\w+) \(probability (0\.\d\d|1\.00); single stage; thesis: (\w+), angles: (\w+)\) "
-                 rf"AU codes ROI1 \d+ ROI2 \d+ \(angles: \d+, \d+; regional: (\d+), (\d+)\) .* ms$", lines[0])
+                 rf"AU codes ROI1 \d+ ROI2 \d+ \(angles: \d+, \d+; regional: (\d+) at (0\.\d\d|1\.00), (\d+) at (0\.\d\d|1\.00)\) "
+                 rf".* ms$", lines[0])
     assert m, lines[0]
     assert all(m[i] in EMOTIONS for i in (1, 3, 4))
     # The regional stage's codes (emrec.regional) are the library's, Table 5.3 codes.
     lib = Recognizer().recognize(sample)
-    assert (int(m[5]), int(m[6])) == (lib.au_codes["regional"]["roi1"], lib.au_codes["regional"]["roi2"])
+    assert (int(m[5]), int(m[7])) == (lib.au_codes["regional"]["roi1"], lib.au_codes["regional"]["roi2"])
+    # Each with its probability (emrec.confidence), the library's.
+    assert float(m[6]) == pytest.approx(lib.au_probabilities["roi1"][m[5]], abs=0.005)
+    assert float(m[8]) == pytest.approx(lib.au_probabilities["roi2"][m[7]], abs=0.005)
     assert float(m[2]) == pytest.approx(lib.confidence, abs=0.005)
     thesis = run("recognize", "--stage", "thesis")
     m = re.match(rf"{re.escape(sample)}: (\w+) \(angles: (\w+)\) AU codes ROI1 \d+ ROI2 \d+ .* ms$", thesis.stdout.strip())
@@ -436,6 +440,10 @@ def test_train_writes_a_model(trained):
     assert trained_on and int(trained_on[1]) + len(failed) == 42, proc.stderr
     for name in ("roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion"):
         assert re.search(rf"^\s+{name}\s+C=", proc.stdout, re.M), name
+    # The temperatures of the stages that give probabilities (folds of faces: no persons given to group by).
+    for name in ("single", "roi1_regional", "roi2_regional"):
+        assert re.search(rf"^\s+{name}\s+probabilities at temperature \d+\.\d{{3}}, fitted on 5 held-out folds "
+                         rf"\(log loss \d+\.\d{{3}}\)$", proc.stdout, re.M), proc.stdout
     assert not [p for p in model.parent.iterdir() if p.name != model.name], "no temporary files left"
     loaded = emrec.EmrecModel.load(model)
     assert loaded.metadata["trained_on"]["n_images"] == int(trained_on[1])

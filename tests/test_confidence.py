@@ -1,5 +1,5 @@
-"""The emotion stages' probabilities (emrec.emotion: temperature scaling fitted on held-out
-persons) and their measures (emrec.evaluation.calibration, plot_reliability)."""
+"""The stages' probabilities (emrec.confidence: temperature scaling fitted on held-out persons)
+and their measures (emrec.evaluation.calibration, plot_reliability)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pytest
 from scipy.special import softmax
 
 from emrec import Recognizer
+from emrec import confidence
 from emrec import emotion as emotion_stages
 from emrec.evaluation import calibration, plot_reliability
 from emrec.facs import EMOTIONS
@@ -25,21 +26,21 @@ def test_fit_temperature_recovers_the_temperature_the_labels_were_drawn_at():
     scores = rng.normal(0.0, 2.0, size=(4000, 7))
     for true_t in (0.4, 1.0, 2.5):
         labels = np.array([rng.choice(7, p=p) for p in softmax(scores / true_t, axis=1)])
-        assert emotion_stages.fit_temperature(scores, labels) == pytest.approx(true_t, rel=0.1)
+        assert confidence.fit_temperature(scores, labels) == pytest.approx(true_t, rel=0.1)
 
 
 def test_probabilities_keep_the_answer_and_sum_to_one():
     scores = np.array([[-0.5, 0.6, -0.8, -2.5], [1.0, 1.0, 0.0, -1.0]])
     for t in (0.3, 1.0, 4.0):
-        p = emotion_stages.probabilities(scores, t)
+        p = confidence.probabilities(scores, t)
         assert p.sum(axis=1) == pytest.approx([1.0, 1.0])
         assert (p.argmax(axis=1) == scores.argmax(axis=1)).all()
     # A lower temperature is surer of the same answer.
-    assert emotion_stages.probabilities(scores[0], 0.3).max() > emotion_stages.probabilities(scores[0], 4.0).max()
+    assert confidence.probabilities(scores[0], 0.3).max() > confidence.probabilities(scores[0], 4.0).max()
 
 
-def test_no_held_out_scores_for_an_emotion_with_one_face():
-    assert emotion_stages.held_out_single_scores([None, None, None], np.array(["happy", "happy", "sad"]), None, 0) is None
+def test_no_confidence_for_an_emotion_with_one_face():
+    assert confidence.fit_confidence([None, None, None], np.array(["happy", "happy", "sad"]), None, 0, {}) == {}
 
 
 def test_calibration_of_known_probabilities():
@@ -90,6 +91,11 @@ def test_shipped_models_give_the_single_stage_probabilities(points):
     expected = softmax(np.array(list(scores.values())) / meta["temperature"])
     assert list(r.probabilities.values()) == pytest.approx(expected, abs=1e-3)
     assert r.to_dict()["confidence"] == r.confidence and r.faces[0].probabilities == r.probabilities
+    # The regional stage's AU codes, each ROI's the most probable of its own temperature's probabilities.
+    for roi in ("roi1", "roi2"):
+        au = r.au_probabilities[roi]
+        assert rec.model.metadata["confidence"][f"{roi}_regional"]["temperature"] > 0
+        assert sum(au.values()) == pytest.approx(1.0, abs=1e-3) and max(au, key=au.get) == str(r.au_codes["regional"][roi])
 
 
 def test_fusion_probabilities_are_its_logistic_regressions_and_the_thesis_stage_has_none():
@@ -110,11 +116,12 @@ def test_fusion_probabilities_are_its_logistic_regressions_and_the_thesis_stage_
 
 
 def test_a_model_without_the_temperature_gives_no_single_probabilities():
-    """Models trained before the temperature: the single stage answers as before, without probabilities."""
+    """Models trained before the temperatures: the single and regional stages answer as before,
+    without probabilities."""
     model = EmrecModel.load(default_model_path())
     older = EmrecModel(model.svms, copy.deepcopy(model.metadata))
     del older.metadata["confidence"]
     r = Recognizer(older).recognize(FIXTURES / "london_001_happy.jpg")
     assert r.emotion == Recognizer(model).recognize(FIXTURES / "london_001_happy.jpg").emotion
-    assert r.probabilities is None and r.confidence is None
+    assert r.probabilities is None and r.confidence is None and r.au_probabilities is None
     assert "single" not in Recognizer(older).classify(Recognizer(older).parameters(FIXTURES / "london_001_happy.jpg")).probabilities

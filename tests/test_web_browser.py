@@ -240,6 +240,9 @@ def test_overview_upload_the_sample_and_see_the_emotion(page, sample_image, brow
     shown = page.text_content("#aus-regional")
     assert 12 in aus["roi2"] and "AU12 Lip corner puller" in shown
     assert all(f"AU{a} {AU_NAMES[a]}" in shown for roi in ("roi1", "roi2") for a in aus[roi]), shown
+    # Each region's reading with its probability.
+    sure = [truth.au_probabilities[roi][str(truth.au_codes["regional"][roi])] for roi in ("roi1", "roi2")]
+    assert re.fullmatch(rf".+ \({sure[0]:.2f}\); .+ \({sure[1]:.2f}\)", shown), shown
     assert re.fullmatch(r"\d+\.\d ms \(round trip \d+ ms\)", page.text_content("#computation-time"))
     # The face box and the 19 points drawn over the image, in its pixel coordinates.
     assert page.get_attribute("#overlay", "viewBox") == "0 0 800 800"

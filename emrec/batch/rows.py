@@ -32,6 +32,8 @@ emotion_{answer}               string       every answer: by distances, by angle
 au_code_{kind}_{roi}           int64        the AU-combination code (Table 5.3), e.g. 1225 = AU12 + AU25;
                                             also au_code_regional_{roi}, the regional stage's
                                             (emrec.regional), null where the model lacks it
+au_probability_regional_{roi}  float64      the probability of that regional code (Result.au_probabilities);
+                                            null where the model has no temperature for it
 wrinkle_{roi}                  int8         wrinkle state 0/1 (Table 5.4)
 x_{pid}, y_{pid}               float64      the 19 feature points in input pixels
 {kind}_{name}                  float64      the parameters (Table 5.2, equation 5.2), raw face pixels / degrees
@@ -97,6 +99,7 @@ _HEAD: tuple[tuple[str, pa.DataType], ...] = (
     *((f"probability_{emotion}", pa.float64()) for emotion in EMOTIONS),
     *((f"emotion_{answer}", pa.string()) for answer in EMOTION_ANSWERS),
     *((f"au_code_{kind}_{roi}", pa.int64()) for kind in AU_KINDS for roi in ROIS),
+    *((f"au_probability_regional_{roi}", pa.float64()) for roi in ROIS),
     *((f"wrinkle_{roi}", pa.int8()) for roi in ROIS),
     *((f"{axis}_{pid}", pa.float64()) for pid in POINT_IDS for axis in ("x", "y")),
 )
@@ -173,6 +176,8 @@ def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
     for kind, codes in face.au_codes.items():
         for roi, code in codes.items():
             row[f"au_code_{kind}_{roi}"] = code
+    for roi, codes in (face.au_probabilities or {}).items():
+        row[f"au_probability_regional_{roi}"] = codes[str(face.au_codes["regional"][roi])]
     for roi, state in face.wrinkles.items():
         row[f"wrinkle_{roi}"] = state
     for pid, (x, y) in face.points.items():

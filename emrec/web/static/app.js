@@ -259,9 +259,12 @@ const STAGE_NAMES = { thesis: "the thesis's third SVM", fusion: "fusion of the R
       const regional = result.aus && result.aus.regional;
       show($("aus-figure"), Boolean(regional));
       if (regional) {
+        // Each region's reading with its probability, where the model gives one.
+        const sure = (roi) => (result.au_probabilities
+          ? ` (${result.au_probabilities[roi][String(result.au_codes.regional[roi])].toFixed(2)})` : "");
         $("aus-regional").textContent = ["roi1", "roi2"]
-          .map((roi) => regional[roi].map(auName).join(", ") ||
-                        (roi === "roi1" ? "brows and eyes relaxed" : "nose and mouth relaxed"))
+          .map((roi) => (regional[roi].map(auName).join(", ") ||
+                         (roi === "roi1" ? "brows and eyes relaxed" : "nose and mouth relaxed")) + sure(roi))
           .join("; ");
       }
       $("computation-time").textContent =
