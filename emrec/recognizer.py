@@ -654,8 +654,12 @@ class Recognizer:
         # stages' as fitted in training (models trained before it have none); the fusion stage's
         # scores are a multinomial logistic regression's log-odds already (emrec.confidence).
         self._temperatures = {"fusion": 1.0} if model is not None and "fusion" in model.svms else {}
-        self._temperatures.update({stage: float(c["temperature"]) for stage, c in (md.get("confidence") or {}).items()
-                                   if isinstance(c, dict) and c.get("temperature", 0) > 0})
+        for name, fitted in (md.get("confidence") or {}).items():
+            t = fitted.get("temperature") if isinstance(fitted, dict) else None
+            if name not in stage_confidence.CALIBRATED or isinstance(t, bool) or not isinstance(t, (int, float)) or not t > 0:
+                raise ModelError(f"the model's confidence names {name!r} with {fitted!r}, not a positive temperature "
+                                 f"of one of {', '.join(stage_confidence.CALIBRATED)}")
+            self._temperatures[name] = float(t)
 
     def _interpret(self, roi1_code: int, roi2_code: int) -> tuple[str, dict]:
         """The emotion SVM on the AU vector of equation 5.4, with its per-emotion scores.

@@ -15,6 +15,7 @@ from emrec import confidence
 from emrec import emotion as emotion_stages
 from emrec.evaluation import calibration, plot_reliability
 from emrec.facs import EMOTIONS
+from emrec.errors import ModelError
 from emrec.model import EmrecModel
 from emrec.recognizer import default_model_path
 
@@ -125,3 +126,12 @@ def test_a_model_without_the_temperature_gives_no_single_probabilities():
     assert r.emotion == Recognizer(model).recognize(FIXTURES / "london_001_happy.jpg").emotion
     assert r.probabilities is None and r.confidence is None and r.au_probabilities is None
     assert "single" not in Recognizer(older).classify(Recognizer(older).parameters(FIXTURES / "london_001_happy.jpg")).probabilities
+
+
+@pytest.mark.parametrize("confidence", [{"single": {"temperature": "hot"}}, {"single": {"temperature": -1.0}},
+                                        {"single": 0.4}, {"emotion": {"temperature": 0.4}}])
+def test_a_model_with_a_bad_temperature_is_refused(confidence):
+    model = EmrecModel.load(default_model_path())
+    bad = EmrecModel(model.svms, {**copy.deepcopy(model.metadata), "confidence": confidence})
+    with pytest.raises(ModelError, match="not a positive temperature"):
+        Recognizer(bad)
