@@ -305,7 +305,8 @@ def cmd_evaluate(args) -> int:
         print(f"AU accuracy of the regional stage (emrec.regional): ROI1 {roi['roi1']:.2%}, ROI2 {roi['roi2']:.2%}\n")
     for kind, c in report.calibrations.items():
         mark = " (the model's answer)" if kind == published else ""
-        print(f"Probabilities of the {kind} stage{mark}: expected calibration error {c.ece:.3f}, log loss "
+        what = f"the regional stage's {kind[:4].upper()} codes" if kind.endswith("_regional") else f"the {kind} stage"
+        print(f"Probabilities of {what}{mark}: expected calibration error {c.ece:.3f}, log loss "
               f"{c.log_loss:.3f}, mean probability of the answer {c.mean_confidence:.2f} against its accuracy "
               f"{c.accuracy:.2%} ({c.n} faces)\n")
     answer = report.evaluations[published]

@@ -250,7 +250,8 @@ class EvaluationReport:
     unlabelled: list[dict]
     seconds: float
     n_images: int
-    #: {stage: Calibration} of the stages that gave probabilities (emrec.evaluation.calibration)
+    #: {stage or regional SVM ("roi1_regional"): Calibration} of the answers that gave
+    #: probabilities (emrec.evaluation.calibration; the regional codes against the emotion's, Table 5.3)
     calibrations: dict[str, Calibration] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
@@ -1022,31 +1023,38 @@ class Recognizer:
         model = self._require_model()
         answers = PARAMETER_TYPES + tuple(s for s in ("fusion", "single") if s in model.svms)
         truth, predicted = [], {k: [] for k in answers}
-        probabilities = {k: [] for k in answers}
         # The AU codes' kinds: the thesis's ROI SVMs per parameter type, and the regional stage's.
         au_kinds = PARAMETER_TYPES + (("regional",) if "roi1_regional" in model.svms else ())
+        # (true class, probabilities or None) per face of each answer that may give probabilities:
+        # the stages' emotions, the regional stage's codes (the ROI's code of the emotion, Table 5.3).
+        rated = {k: [] for k in (*answers, *(f"{roi}_regional" for roi in ROIS if "regional" in au_kinds))}
         roi_hits = {k: {r: 0 for r in ROIS} for k in au_kinds}
         failures = []
         for s in samples:
             p = features[s.path] if features and s.path in features else extracted[s]
             truth.append(s.emotion)
+            codes = {f"{roi}_regional": str(facs.ROI_CODES[roi][s.emotion]) for roi in ROIS}
             if isinstance(p, StepError):
                 failures.append(p.to_dict())
                 for k in answers:
                     predicted[k].append(FAILED)
-                    probabilities[k].append(None)
+                for k, faces in rated.items():
+                    faces.append((codes.get(k, s.emotion), None))
                 continue
             c = self.classify(p)
             for k in answers:
                 predicted[k].append(c.emotions.get(k, FAILED))
-                probabilities[k].append(c.probabilities.get(k))
+            for k, faces in rated.items():
+                faces.append((codes[k], c.au_probabilities.get(k.split("_")[0])) if k in codes
+                             else (s.emotion, c.probabilities.get(k)))
             for k in au_kinds:
                 for roi in ROIS:
                     roi_hits[k][roi] += c.au_codes.get(k, {}).get(roi) == facs.ROI_CODES[roi][s.emotion]
         n = len(samples)
         evaluations = {k: evaluate(truth, predicted[k]) for k in answers}
         roi_accuracy = {k: {r: (roi_hits[k][r] / n if n else 0.0) for r in ROIS} for k in au_kinds}
-        calibrations = {k: calibration(truth, probabilities[k]) for k in answers if any(probabilities[k])}
+        calibrations = {k: calibration([t for t, _ in faces], [p for _, p in faces])
+                        for k, faces in rated.items() if any(p for _, p in faces)}
         return EvaluationReport(evaluations, roi_accuracy, failures,
                                 [{"file": u.path, "reason": u.reason} for u in dataset.unlabelled],
                                 round(time.perf_counter() - t0, 3), n, calibrations)

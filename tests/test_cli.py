@@ -336,6 +336,7 @@ def test_evaluate_prints_confusion_matrices_and_accuracies(london_folder):
                      r"0\.\d{3}, log loss \d+\.\d{3}, mean probability of the answer 0\.\d\d against its accuracy "
                      r"\d+\.\d\d% \(6 faces\)$", out, re.M), out
     assert "Probabilities of the fusion stage:" in out
+    assert "Probabilities of the regional stage's ROI1 codes:" in out and "Probabilities of the regional stage's ROI2 codes:" in out
     thesis = run("evaluate", london_folder, "-q", "--stage", "thesis").stdout
     assert "Emotion by distances parameters (the thesis's stage) (the model's answer)" in thesis
 
@@ -361,9 +362,10 @@ def test_evaluate_json_and_plots(london_folder, tmp_path):
     assert pngs == ["confusion_angles.png", "confusion_distances.png", "confusion_fusion.png", "confusion_single.png",
                     "reliability.png", "roc.png"]
     # The calibration of the stages with probabilities: its accuracy is the stage's.
-    assert set(report["calibration"]) == {"fusion", "single"}
+    assert set(report["calibration"]) == {"fusion", "single", "roi1_regional", "roi2_regional"}
     for stage, c in report["calibration"].items():
-        assert c["n"] == 6 and c["accuracy"] == pytest.approx(report["accuracy"][stage])
+        right = report["roi_accuracy"]["regional"][stage[:4]] if stage.endswith("_regional") else report["accuracy"][stage]
+        assert c["n"] == 6 and c["accuracy"] == pytest.approx(right)
         assert sum(b["n"] for b in c["bins"]) == 6 and 0.0 <= c["ece"] <= 1.0
     for p in plots.glob("*.png"):
         img = cv2.imread(str(p))
