@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 from scipy.optimize import minimize_scalar
-from scipy.special import log_softmax, softmax
+from scipy.special import log_softmax
 
 from .canonical import CanonicalFace
 from .emotion import fit_blocks, person_folds, single_blocks, single_parts, single_table, single_template
@@ -36,8 +36,12 @@ CALIBRATED = ("single", *(f"{roi}_regional" for roi in ROIS))
 
 
 def probabilities(scores: np.ndarray, temperature: float) -> np.ndarray:
-    """softmax(scores / temperature) along the last axis: an SVM's scores as probabilities."""
-    return softmax(np.asarray(scores, dtype=np.float64) / temperature, axis=-1)
+    """softmax(scores / temperature) along the last axis: an SVM's scores as probabilities.
+    Written out because scipy.special.softmax's checks cost as much as its arithmetic on seven
+    values (12 against 6 microseconds), and a face takes four (tests hold the two equal)."""
+    z = np.asarray(scores, dtype=np.float64) / temperature
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    return e / e.sum(axis=-1, keepdims=True)
 
 
 def fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:

@@ -34,6 +34,7 @@ def test_probabilities_keep_the_answer_and_sum_to_one():
     scores = np.array([[-0.5, 0.6, -0.8, -2.5], [1.0, 1.0, 0.0, -1.0]])
     for t in (0.3, 1.0, 4.0):
         p = confidence.probabilities(scores, t)
+        assert p == pytest.approx(softmax(scores / t, axis=1), abs=1e-12)  # scipy's
         assert p.sum(axis=1) == pytest.approx([1.0, 1.0])
         assert (p.argmax(axis=1) == scores.argmax(axis=1)).all()
     # A lower temperature is surer of the same answer.
