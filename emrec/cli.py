@@ -215,8 +215,9 @@ def _face_line(face, stage: str = "thesis") -> str:
         which = f"probability {face.confidence:.2f}; {which}"
     r = face.au_codes.get("regional")
     # Each ROI's regional code with its probability where the model has it ("6 at 0.30").
-    sure = {roi: f" at {face.au_probabilities[roi][str(r[roi])]:.2f}" if face.au_probabilities else "" for roi in r or ()}
-    regional = f"; regional: {r['roi1']}{sure['roi1']}, {r['roi2']}{sure['roi2']}" if r else ""
+    sure = face.au_confidence
+    regional = ("; regional: " + ", ".join(f"{r[roi]}" + (f" at {sure[roi]:.2f}" if sure else "") for roi in ("roi1", "roi2"))
+                if r else "")
     # A face only the fallback detector found is one the cascade couldn't see whole (a mask?):
     # its answer may be read from an occluded face (docs/occlusion.md), so the line says so.
     fallback = "; face found by the fallback detector" if face.face.get("detector") == "blazeface" else ""

@@ -71,6 +71,7 @@ def held_out_scores(faces: list[CanonicalFace], emotions: np.ndarray, groups: np
     if counts.min() < 2:
         return None
     blocks = single_blocks(len(faces[0].points))
+    # The true class of each face for each SVM of CALIBRATED, in its order.
     labels = {"single": emotions, **{f"{roi}_regional": np.array([ROI_CODES[roi][e] for e in emotions]) for roi in ROIS}}
     columns = {roi: region_columns(blocks, regions[roi]) for roi in ROIS}
     scores = {name: np.zeros((len(faces), len(np.unique(y)))) for name, y in labels.items()}
@@ -90,7 +91,7 @@ def held_out_scores(faces: list[CanonicalFace], emotions: np.ndarray, groups: np
             scores[name][test_idx] = svms[name].svc.decision_function(
                 np.vstack([regional_vector(p, columns[roi]) for p in parts]))
     truth = {name: np.searchsorted(np.unique(y), y) for name, y in labels.items()}
-    return {name: (scores[name], truth[name]) for name in CALIBRATED}, {"folds": cv.get_n_splits(), "grouped": groups is not None}
+    return {name: (scores[name], truth[name]) for name in labels}, {"folds": cv.get_n_splits(), "grouped": groups is not None}
 
 
 def fit_confidence(faces: list[CanonicalFace], emotions: np.ndarray, groups: np.ndarray | None, seed: int,

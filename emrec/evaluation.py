@@ -469,7 +469,7 @@ def format_report(evaluation: Evaluation, title: str = "") -> str:
 
 
 # --------------------------------------------------------------------------- #
-# Confidence (beyond the thesis: the probabilities of emrec.emotion)
+# Confidence (beyond the thesis: the probabilities of emrec.confidence)
 # --------------------------------------------------------------------------- #
 
 #: Equal-width bins of the answer's probability for the calibration error and the reliability diagram.
@@ -511,8 +511,8 @@ class Calibration:
 
 def calibration(truth: Sequence[str], probabilities: Sequence[Mapping[str, float] | None],
                 n_bins: int = CONFIDENCE_BINS) -> Calibration:
-    """The Calibration of per-face probabilities ({emotion: probability}, None where a step
-    failed) against the true emotions."""
+    """The Calibration of per-face probabilities ({class: probability}, None where a step
+    failed) against the true classes (emotions, or AU codes)."""
     if len(truth) != len(probabilities):
         raise ValueError(f"{len(truth)} true labels but {len(probabilities)} probability sets")
     pairs = [(t, p) for t, p in zip(truth, probabilities) if p]

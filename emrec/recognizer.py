@@ -138,11 +138,22 @@ class FaceResult:
         """au_codes as AU numbers: {"distances": {"roi1": [1, 2, 5], ...}, ...}; None where the face failed."""
         return None if self.au_codes is None else _aus(self.au_codes)
 
+    @property
+    def au_confidence(self) -> dict[str, float] | None:
+        """{roi: probability} of each ROI's regional code (au_codes["regional"]); None without."""
+        return _au_confidence(self.au_codes, self.au_probabilities)
+
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in FACE_FIELDS}
         d["aus"] = self.aus
         d["error"] = self.error
         return d
+
+
+def _au_confidence(au_codes: dict | None, au_probabilities: dict | None) -> dict[str, float] | None:
+    if not au_probabilities:
+        return None
+    return {roi: p[str(au_codes["regional"][roi])] for roi, p in au_probabilities.items()}
 
 
 def _aus(au_codes: dict[str, dict[str, int]]) -> dict[str, dict[str, list[int]]]:
@@ -167,12 +178,12 @@ class Result:
 
     probabilities : {emotion: probability} of the model's emotion stage, for the faces of persons
         it was not trained on (the single stage's scores at the temperature fitted on held-out
-        persons in training; the fusion stage's own; emrec.emotion); confidence the probability of
+        persons in training; the fusion stage's own; emrec.confidence); confidence the probability of
         emotion. None for the thesis's stage (its third SVM's scores are votes on an AU vector)
         and for the single stage of models trained before this emrec fitted the temperature.
         au_probabilities : {roi: {code: probability}} of the regional stage's AU codes (its
         au_codes["regional"] is each ROI's most probable), fitted as the single stage's; None
-        where the model has no such stage or temperature.
+        where the model has no such stage or temperature. au_confidence: each ROI's code's own.
     faces : every face recognised, a FaceResult each, largest (closest) first; faces[0] is the
         closest face, the same as the top-level fields. A face after the first whose step failed
         is there with its error, never raised (the closest face's failure is raised, as before).
@@ -223,6 +234,11 @@ class Result:
     def aus(self) -> dict[str, dict[str, list[int]]]:
         """au_codes as AU numbers: {"distances": {"roi1": [1, 2, 5], ...}, "regional": {...}}."""
         return _aus(self.au_codes)
+
+    @property
+    def au_confidence(self) -> dict[str, float] | None:
+        """{roi: probability} of each ROI's regional code (au_codes["regional"]); None without."""
+        return _au_confidence(self.au_codes, self.au_probabilities)
 
     def to_json(self, **kwargs) -> str:
         return json.dumps(self.to_dict(), **kwargs)
@@ -715,9 +731,8 @@ class Recognizer:
                 label, values = svm.predict_with_scores(make_input())
                 emotions[stage] = str(label[0])
                 scores[stage] = {"emotion": _per_class(svm.classes, values[0])}
-                if stage in self._temperatures:
-                    p = stage_confidence.probabilities(values[0], self._temperatures[stage])
-                    probabilities[stage] = _per_class(svm.classes, p)
+                if (p := self._probabilities(stage, svm, values[0])) is not None:
+                    probabilities[stage] = p
         if parts is not None and self._regional_columns:
             au_codes["regional"], scores["regional"] = {}, {}
             for roi, columns in self._regional_columns.items():
@@ -725,13 +740,18 @@ class Recognizer:
                 label, values = svm.predict_with_scores(regional.regional_vector(parts, columns)[None, :])
                 au_codes["regional"][roi] = int(label[0])
                 scores["regional"][roi] = _per_class(svm.classes, values[0])
-                if f"{roi}_regional" in self._temperatures:
-                    p = stage_confidence.probabilities(values[0], self._temperatures[f"{roi}_regional"])
-                    au_probabilities[roi] = _per_class(svm.classes, p)
+                if (p := self._probabilities(f"{roi}_regional", svm, values[0])) is not None:
+                    au_probabilities[roi] = p
         key = emotion_stages.published_key(self.emotion_stage)
         if key not in emotions:
             raise ModelError(f"the model gives no {self.emotion_stage!r} emotion for this face")
         return Classification(au_codes, emotions, scores, emotions[key], probabilities, au_probabilities)
+
+    def _probabilities(self, name: str, svm: TrainedSVM, scores: np.ndarray) -> dict[str, float] | None:
+        """{class: probability} of one face's scores by the model's SVM `name`, at its temperature
+        (emrec.confidence); None where the model has none for it."""
+        t = self._temperatures.get(name)
+        return None if t is None else _per_class(svm.classes, stage_confidence.probabilities(scores, t))
 
     def recognize(self, image: ImageInput, *, steps: bool = False, max_faces: int | None = None) -> Result:
         """Recognise the emotion of every face in an image or image file, the closest first.
@@ -1033,20 +1053,20 @@ class Recognizer:
         for s in samples:
             p = features[s.path] if features and s.path in features else extracted[s]
             truth.append(s.emotion)
-            codes = {f"{roi}_regional": str(facs.ROI_CODES[roi][s.emotion]) for roi in ROIS}
+            right = {k: s.emotion for k in answers} | {f"{roi}_regional": str(facs.ROI_CODES[roi][s.emotion]) for roi in ROIS}
             if isinstance(p, StepError):
                 failures.append(p.to_dict())
                 for k in answers:
                     predicted[k].append(FAILED)
                 for k, faces in rated.items():
-                    faces.append((codes.get(k, s.emotion), None))
+                    faces.append((right[k], None))
                 continue
             c = self.classify(p)
             for k in answers:
                 predicted[k].append(c.emotions.get(k, FAILED))
+            given = c.probabilities | {f"{roi}_regional": v for roi, v in c.au_probabilities.items()}
             for k, faces in rated.items():
-                faces.append((codes[k], c.au_probabilities.get(k.split("_")[0])) if k in codes
-                             else (s.emotion, c.probabilities.get(k)))
+                faces.append((right[k], given.get(k)))
             for k in au_kinds:
                 for roi in ROIS:
                     roi_hits[k][roi] += c.au_codes.get(k, {}).get(roi) == facs.ROI_CODES[roi][s.emotion]

@@ -176,8 +176,8 @@ def face_row(file: str, index: int, face, faces_found: int) -> dict[str, Any]:
     for kind, codes in face.au_codes.items():
         for roi, code in codes.items():
             row[f"au_code_{kind}_{roi}"] = code
-    for roi, codes in (face.au_probabilities or {}).items():
-        row[f"au_probability_regional_{roi}"] = codes[str(face.au_codes["regional"][roi])]
+    for roi, p in (face.au_confidence or {}).items():
+        row[f"au_probability_regional_{roi}"] = p
     for roi, state in face.wrinkles.items():
         row[f"wrinkle_{roi}"] = state
     for pid, (x, y) in face.points.items():
