@@ -124,6 +124,9 @@ def main() -> int:
     angles = [float(a) for a in args.angles.split(",")]
     angles = [0.0, *(a for a in angles if a != 0.0)]  # the reference first: run() compares with angles[0]
     root = SHARED / "frl_london"
+    if not root.exists():
+        print(f"frl_london: skipped, {root} not found")
+        return 0
     items = frl_items(root)[: args.limit or None]
     smiling = [root / "smiling" / p.name.replace("_03.jpg", "_08.jpg") for p, _, _ in items]
     smiling = [p for p in smiling if p.exists()]

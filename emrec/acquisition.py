@@ -429,7 +429,8 @@ class Glance:
         if i not in self._upright:
             from . import blazeface
 
-            self._upright[i] = blazeface.upright(self.grey, self.detections[i])
+            self._upright[i] = blazeface.upright(self.grey, self.detections[i],
+                                                 confirm=lambda d: cascade_sees_upright(self.grey, d))
         return self._upright[i]
 
     def sees_no_face(self) -> bool:
@@ -570,6 +571,44 @@ def _tells_the_way_up(options: DetectorOptions, side: int) -> bool:
     VGA frame: turned looks up to 0.14 higher, or the face missed; a 49 px face's eye line at 31
     degrees). Such a face is taken as found."""
     return options.turns_upright and side >= VERIFY_MIN_FACE
+
+
+#: cascade_sees_upright: the face is looked for at this many pixels (the cascade's window is 24),
+#: by the cascade at its own default 10% scale steps and with this many neighbours, far more than
+#: the search's 3: in a masked face turned the wrong way up the cascade finds false faces (of the
+#: way-up decisions on frl_london's masked faces turned by 0-180 degrees, 22 went wrong at 3
+#: neighbours, 6 at 8, 1 at 12, none at 16; unmasked faces lose none at any), within a quarter of
+#: its side of the look's centre (twenty-fourth session; docs/bench_way_up.txt).
+CONFIRM_FACE_PX = 48
+CONFIRM_NEIGHBOURS = 16
+CONFIRM_CENTRE = 0.25
+
+
+def cascade_sees_upright(grey: np.ndarray, detection) -> bool:
+    """Whether the Haar cascade finds the face of a BlazeFace detection (emrec.blazeface.Detection,
+    input pixels) in the equalised grey image levelled by the detection's roll: the cascade,
+    trained on upright faces, tells which of two readings of a face is the right way up where
+    BlazeFace scores them alike (emrec.blazeface.upright's confirm). A square of twice the
+    Haar box's side about its centre, shrunk so that the face is CONFIRM_FACE_PX, then turned."""
+    from .blazeface import roll
+
+    x, y, side = detection.haar_box()
+    if side <= 0:
+        return False
+    scale = CONFIRM_FACE_PX / side
+    reach = int(np.ceil(side * 2 ** 0.5))  # the square's corners, whatever the roll
+    window = crop_padded(grey, Box(int(round(x + side / 2)) - reach, int(round(y + side / 2)) - reach, 2 * reach, 2 * reach))
+    small = area_shrink(window, scale=scale)
+    out = 2 * CONFIRM_FACE_PX
+    centre = small.shape[1] / 2.0, small.shape[0] / 2.0
+    m = cv2.getRotationMatrix2D(centre, roll(detection.keypoints), 1.0)
+    m[:, 2] += (out / 2.0 - centre[0], out / 2.0 - centre[1])
+    level = cv2.warpAffine(small, m, (out, out), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    found = _cascade().detectMultiScale(level, scaleFactor=1.1, minNeighbors=CONFIRM_NEIGHBOURS,
+                                        minSize=(int(0.7 * CONFIRM_FACE_PX),) * 2,
+                                        maxSize=(int(1.45 * CONFIRM_FACE_PX),) * 2)
+    return any(abs(fx + fw / 2 - out / 2) <= CONFIRM_CENTRE * fw and abs(fy + fh / 2 - out / 2) <= CONFIRM_CENTRE * fh
+               for fx, fy, fw, fh in (found if len(found) else []))
 
 
 #: The fallback's faces turned by more than this many degrees are turned upright (Face.turns):

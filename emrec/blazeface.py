@@ -25,15 +25,16 @@ are decoded from the same look (detect's `seen`).
 Its faces may lie on their side or upside down (a photo turned, a person lying down), which the
 cascade never finds: `upright` looks at each in four quarter turns, the orientation it is most
 confidently a face in giving how it is turned (`roll`), and the Recognizer turns such a face
-upright before normalisation (DetectorOptions.upright). For the same reason a verified face must
-be the right way up (`upright_score`).
+upright before normalisation (DetectorOptions.upright). Where two looks that disagree on the way
+up score alike, the Haar cascade, trained on upright faces, tells them apart (upright's confirm).
+For the same reason a verified face must be the right way up (`upright_score`).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import cv2
 import numpy as np
@@ -85,6 +86,10 @@ TURN_MARGIN = 0.12
 #: upright_score's largest roll of a face, degrees: the cascade finds faces turned by up to about
 #: 25 (section 6.2.2), BlazeFace's keypoints put a face's roll within about 10 of the truth.
 UPRIGHT_MAX_ROLL = 45.0
+#: upright's looks disagree on which way is up where their rolls are this far apart, degrees: a
+#: look of the face upside down reads it turned by about 180 degrees from the truth, one of it on
+#: its side within about 45 (frl_london turned by 45-180 degrees, twenty-fourth session).
+DISAGREE_DEGREES = 90.0
 
 
 @dataclass(frozen=True)
@@ -319,23 +324,45 @@ def roll(keypoints: np.ndarray) -> float:
     return float(np.degrees(np.arctan2(d[1], d[0])))
 
 
-def upright(grey: np.ndarray, detection: Detection) -> tuple[Detection, int]:
+def upright(grey: np.ndarray, detection: Detection,
+            confirm: Callable[[Detection], bool] | None = None) -> tuple[Detection, int]:
     """The detection as BlazeFace sees it in the quarter turn of its surroundings it scores
     highest (QUARTER_TURNS), in the input's pixels, and that quarter turn (0-3, counter-clockwise).
 
     Looks at the square about its Haar box that face_score looks at, turned by each quarter; a
-    detection centred in it is the face. A turn is taken only where it scores TURN_MARGIN over
-    the unturned look; else the detection is returned as given (its keypoints from the look that
+    detection centred in it is the face. A turn is taken where it scores TURN_MARGIN over the
+    unturned look; else the detection is returned as given (its keypoints from the look that
     found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
+
+    confirm : where the best turned look scores over the unturned one by less than TURN_MARGIN
+        and the two disagree on which way is up (their rolls DISAGREE_DEGREES or more apart), a
+        second opinion (emrec.acquisition.cascade_sees_upright, the Haar cascade on the face
+        levelled by each look's roll): the turned look is taken where it holds that look and
+        not the detection as given. A face turned by 135 degrees is read by its unturned look as
+        one turned by about 45 the wrong way up, and on a fifth of frl_london's the right way up
+        scores less than TURN_MARGIN higher: the right way up 77.7% -> 97.8% of them, taiwanese
+        81.1% -> 98.7%, upside down 97.1% -> 100% and 89.9% -> 98.4% (docs/bench_way_up.txt).
     """
     about = _Surroundings.of(grey, detection.haar_box())
     # Where the unturned look misses the face (a small one: it was found in another look),
     # its own score stands for it: a turn must beat a face that is there.
-    better = about.better_turn((about.centred(0) or detection).score)
-    if better is None:
+    score = (about.centred(0) or detection).score
+    best = about.best_turn()
+    if best is None or best[0].score <= score:
         return detection, 0
-    seen, turn = better
-    return about.unturned(seen, turn), turn
+    seen, turn = best
+    turned = about.unturned(seen, turn)
+    if best[0].score > score + TURN_MARGIN:
+        return turned, turn
+    if (confirm is not None and angle_between(roll(turned.keypoints), roll(detection.keypoints)) >= DISAGREE_DEGREES
+            and confirm(turned) and not confirm(detection)):
+        return turned, turn
+    return detection, 0
+
+
+def angle_between(a: float, b: float) -> float:
+    """The smaller angle between two directions given in degrees, in [0, 180]."""
+    return abs((a - b + 180.0) % 360.0 - 180.0)
 
 
 @dataclass(frozen=True)
@@ -367,15 +394,16 @@ class _Surroundings:
         near = [d for d in detect(view) if (np.abs(d.corners.mean(axis=0) - INPUT_SIZE / 2) < self.reach).all()]
         return near[0] if near else None
 
+    def best_turn(self) -> tuple[Detection, int] | None:
+        """The most confident detection of the turned looks (QUARTER_TURNS but the first), with
+        its turn; None where none of them holds a face."""
+        looks = [(seen, turn) for turn in QUARTER_TURNS[1:] if (seen := self.centred(turn)) is not None]
+        return max(looks, key=lambda st: st[0].score, default=None)
+
     def better_turn(self, score: float) -> tuple[Detection, int] | None:
-        """The most confident detection of the turned looks (QUARTER_TURNS but the first) that
-        scores TURN_MARGIN over `score`, the unturned look's, with its turn; None where none does."""
-        best = None
-        for turn in QUARTER_TURNS[1:]:
-            seen = self.centred(turn)
-            if seen is not None and seen.score > (best[0].score if best else score + TURN_MARGIN):
-                best = (seen, turn)
-        return best
+        """best_turn where it scores TURN_MARGIN over `score`, the unturned look's; else None."""
+        best = self.best_turn()
+        return best if best is not None and best[0].score > score + TURN_MARGIN else None
 
     def unturned(self, seen: Detection, turn: int) -> Detection:
         """A detection of the square turned by `turn` in the image's pixels."""

@@ -189,6 +189,21 @@ def test_bench_no_face_times_both_settings_loses_no_face_and_lists_what_verify_a
                for v in row[p]["upright"])
 
 
+@needs_london
+def test_bench_way_up_compares_the_looks_alone_with_the_cascades_opinion(tmp_path):
+    res = _run_json(tmp_path, "bench_way_up", "--limit", "3", "--angles", "0,135", "--sets", "london,masked")["results"]
+    assert list(res) == ["london", "masked"]
+    for name, rows in res.items():
+        upright, turned = rows["0"], rows["135"]
+        assert upright["faces"] == upright["looked_for"] == 3 and turned["looked_for"] == 6
+        # Upright, every face is read the right way up, asked or not.
+        assert upright["right_alone"] == upright["right_with_cascade"] == 1.0 and upright["changed"] == 0
+        assert 0 <= turned["right_alone"] <= 1 and 0 <= turned["right_with_cascade"] <= 1
+    # London's first three neutral faces turned by 135 degrees both ways: the looks alone read one
+    # or more of the six the wrong way up, with the cascade's opinion none.
+    assert res["london"]["135"]["right_with_cascade"] == 1.0 > res["london"]["135"]["right_alone"]
+
+
 def test_bench_no_face_refuses_a_comparison_it_does_not_know():
     done = subprocess.run([sys.executable, str(BENCHMARKS / "bench_no_face.py"), "--check", "--compare", "screen,colour"],
                           cwd=REPO, capture_output=True, text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(REPO)})

@@ -296,7 +296,7 @@ def test_a_turned_face_is_seen_the_right_way_up_with_its_roll(path):
         found = blazeface.detect(grey, 100)[0]
         seen, turn = blazeface.upright(grey, found)
         assert turn == (4 - k) % 4
-        assert abs((blazeface.roll(seen.keypoints) + 90 * k + 180) % 360 - 180) < 10
+        assert blazeface.angle_between(blazeface.roll(seen.keypoints), -90 * k) < 10
         if k == 0:
             assert seen is found
         # Upside down or on its side, BlazeFace scores the face all the same; upright_score not.
@@ -318,7 +318,7 @@ def test_a_face_on_its_side_or_upside_down_is_recognised_as_upright(upright_resu
     the eye distance of the upright face's, turned alike)."""
     upright, turned = upright_results[0], upright_results[k]
     assert upright.face["detector"] == turned.face["detector"] == "haar"
-    assert abs((turned.face["rotation"] + 90 * k + 180) % 360 - 180) < 10
+    assert blazeface.angle_between(turned.face["rotation"], -90 * k) < 10
     assert turned.emotion == upright.emotion
     h, w = read_image(TURNABLE[0]).shape[:2]
     assert h == w  # a square: each quarter turn keeps its size
@@ -349,6 +349,57 @@ def test_the_command_line_says_a_face_was_turned_upright(tmp_path):
     degrees = float(turned_line.split("face turned upright by ")[1].split(" degrees")[0])
     assert abs(abs(degrees) - 180) < 10
     assert "turned" not in plain_line
+
+
+# Faces its looks score alike both ways up (blazeface.upright's confirm, twenty-fourth session):
+# turned by 135 degrees (person 001 smiling) or upside down (002 smiling), about the image's centre
+# with its borders replicated (emrec.groundtruth.rotated), the right way up scores less than
+# TURN_MARGIN over the wrong one.
+ALIKE = [(FIXTURES / "london_001_happy.jpg", 135.0), (FIXTURES / "london_002_happy.jpg", 180.0)]
+
+
+def _turned(path: Path, degrees: float) -> np.ndarray:
+    from emrec.groundtruth import rotated
+
+    return rotated(read_image(path), np.zeros((1, 2)), degrees)[0]
+
+
+@pytest.mark.parametrize("path, degrees", ALIKE, ids=lambda v: getattr(v, "stem", str(v)))
+def test_where_its_looks_score_alike_the_cascade_tells_the_way_up(path, degrees):
+    """Without a second opinion the face is taken as it lies, read the wrong way up; the Haar
+    cascade on the face levelled by each reading finds it only in the right one."""
+    from emrec.acquisition import cascade_sees_upright
+
+    grey = equalised_grey(_turned(path, degrees))
+    found = blazeface.detect(grey, 100)[0]
+    as_it_lies, turn = blazeface.upright(grey, found)
+    assert turn == 0 and as_it_lies is found
+    assert blazeface.angle_between(blazeface.roll(found.keypoints), -degrees) > 90  # read the wrong way up
+    seen, turn = blazeface.upright(grey, found, confirm=lambda d: cascade_sees_upright(grey, d))
+    assert turn != 0 and blazeface.angle_between(blazeface.roll(seen.keypoints), -degrees) < 15
+    assert cascade_sees_upright(grey, seen) and not cascade_sees_upright(grey, found)
+
+
+@pytest.mark.parametrize("path, degrees", ALIKE, ids=lambda v: getattr(v, "stem", str(v)))
+def test_a_face_its_looks_score_alike_is_recognised_as_upright(path, degrees):
+    rec = Recognizer()
+    upright, turned = rec.recognize(path), rec.recognize(_turned(path, degrees))
+    assert blazeface.angle_between(turned.face["rotation"], -degrees) < 15
+    assert turned.emotion == upright.emotion
+
+
+def test_looks_that_agree_on_the_way_up_are_not_asked_about():
+    """A face turned by 45 degrees: its unturned look and the look turned back a quarter both
+    read it so, and score alike; nothing is to be decided and the cascade is not run."""
+    grey = equalised_grey(_turned(TURNABLE[0], 45.0))
+    found = blazeface.detect(grey, 100)[0]
+    about = blazeface._Surroundings.of(grey, found.haar_box())
+    (best, _), unturned = about.best_turn(), about.centred(0)
+    assert unturned.score < best.score <= unturned.score + blazeface.TURN_MARGIN  # scored alike
+    asked = []
+    seen, turn = blazeface.upright(grey, found, confirm=lambda d: asked.append(d) or True)
+    assert turn == 0 and seen is found and asked == []
+    assert blazeface.angle_between(blazeface.roll(found.keypoints), -45.0) < 10
 
 
 def test_a_small_face_is_taken_as_found_not_looked_at_turned():
