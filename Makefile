@@ -1,5 +1,5 @@
 # The two commands of the README: `make demo` and `make test` (both set up .venv first).
-.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-startup benchmark-large benchmark-confidence benchmark-batch experiment models clean
+.PHONY: demo test setup setup-test setup-web serve load-web benchmark benchmark-accuracy benchmark-occlusion benchmark-groups benchmark-crops benchmark-face-size benchmark-no-face benchmark-way-up benchmark-startup benchmark-large benchmark-confidence benchmark-batch experiment models clean
 
 setup:
 	tools/setup.sh
@@ -41,6 +41,10 @@ benchmark-face-size: setup
 # Images without a face, the screen off and on; --check: every taiwanese / frl_london result the same (about 25 minutes).
 benchmark-no-face: setup
 	.venv/bin/python benchmarks/bench_no_face.py --check
+
+# Which way up the fallback's turned faces are read, BlazeFace alone and with the cascade's opinion (docs/bench_way_up.txt, about 6 minutes).
+benchmark-way-up: setup
+	.venv/bin/python benchmarks/bench_way_up.py --angles 0,15,25,45,90,135,180
 
 # How long the command takes to start (docs/bench_startup.txt).
 benchmark-startup: setup

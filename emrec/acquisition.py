@@ -635,7 +635,9 @@ def fallback_found(grey: np.ndarray, options: DetectorOptions = DetectorOptions(
     glance = glance or Glance(grey, options)
     found = []
     for i, d in enumerate(glance.detections):
-        x, y, side = d.haar_box()
+        # Where it will be looked at turned, by the box it is looked at in (upright_box): a face on
+        # its side whose keypoints are misread is not dropped for the small box they give.
+        x, y, side = d.upright_box() if options.turns_upright else d.haar_box()
         if side < glance.min_side or any(_overlap(Box(x, y, side, side), f) for f in beside):
             continue
         turn = 0.0

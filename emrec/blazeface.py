@@ -86,6 +86,10 @@ TURN_MARGIN = 0.12
 #: upright_score's largest roll of a face, degrees: the cascade finds faces turned by up to about
 #: 25 (section 6.2.2), BlazeFace's keypoints put a face's roll within about 10 of the truth.
 UPRIGHT_MAX_ROLL = 45.0
+#: A detection's keypoints put the Haar box at under this share of its own box's side only where
+#: they are misread, most often on a face on its side: frl_london, its masked faces and taiwanese
+#: turned by up to 45 degrees, 1.04 or more; on their side down to 0.31 (twenty-fourth session).
+KEYPOINTS_MIN_SHARE = 0.8
 #: upright's looks disagree on which way is up where their rolls are this far apart, degrees: a
 #: look of the face upside down reads it turned by about 180 degrees from the truth, one of it on
 #: its side within about 45 (frl_london turned by 45-180 degrees, twenty-fourth session).
@@ -114,6 +118,19 @@ class Detection:
                 + SIDE_PER_MOUTH * float(np.linalg.norm(mouth - eyes)))
         centre = eyes + CENTRE_TOWARDS_MOUTH * (mouth - eyes)
         return int(round(centre[0] - side / 2)), int(round(centre[1] - side / 2)), int(round(side))
+
+    def upright_box(self) -> tuple[int, int, int]:
+        """(x, y, side) of the square upright looks about: the Haar box, or where the keypoints
+        put that under KEYPOINTS_MIN_SHARE of the detection's own box's side (misread), a square
+        of its own box's side about that box's centre. A face on its side found with its eyes
+        and mouth misread gives a Haar box of half the face or less, whose surroundings don't hold
+        the face (6 of frl_london's 204 faces turned by 90 degrees were lost so)."""
+        box = self.haar_box()
+        own = float((self.corners[1] - self.corners[0]).max())
+        if box[2] >= KEYPOINTS_MIN_SHARE * own:
+            return box
+        centre = self.corners.mean(axis=0)
+        return int(round(centre[0] - own / 2)), int(round(centre[1] - own / 2)), int(round(own))
 
 
 @lru_cache(maxsize=1)
@@ -329,7 +346,7 @@ def upright(grey: np.ndarray, detection: Detection,
     """The detection as BlazeFace sees it in the quarter turn of its surroundings it scores
     highest (QUARTER_TURNS), in the input's pixels, and that quarter turn (0-3, counter-clockwise).
 
-    Looks at the square about its Haar box that face_score looks at, turned by each quarter; a
+    Looks at the square about its upright_box that face_score looks at, turned by each quarter; a
     detection centred in it is the face. A turn is taken where it scores TURN_MARGIN over the
     unturned look; else the detection is returned as given (its keypoints from the look that
     found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
@@ -343,7 +360,7 @@ def upright(grey: np.ndarray, detection: Detection,
         scores less than TURN_MARGIN higher: the right way up 77.7% -> 97.8% of them, taiwanese
         81.1% -> 98.7%, upside down 97.1% -> 100% and 89.9% -> 98.4% (docs/bench_way_up.txt).
     """
-    about = _Surroundings.of(grey, detection.haar_box())
+    about = _Surroundings.of(grey, detection.upright_box())
     # Where the unturned look misses the face (a small one: it was found in another look),
     # its own score stands for it: a turn must beat a face that is there.
     score = (about.centred(0) or detection).score

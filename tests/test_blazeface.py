@@ -402,6 +402,40 @@ def test_looks_that_agree_on_the_way_up_are_not_asked_about():
     assert blazeface.angle_between(blazeface.roll(found.keypoints), -45.0) < 10
 
 
+def test_a_detection_is_looked_at_about_its_own_box_where_its_keypoints_are_misread():
+    """upright_box: the Haar box from the keypoints, unless that is under KEYPOINTS_MIN_SHARE of
+    the detection's own box (a face on its side whose eyes and mouth were misread): then a square
+    of the own box's side about its centre."""
+    eyes_mouth = np.array([[140.0, 150], [180, 150], [160, 165], [160, 190], [110, 160], [210, 160]])
+    plausible = blazeface.Detection(np.array([[100.0, 100], [220, 220]]), eyes_mouth, 0.9)
+    assert plausible.upright_box() == plausible.haar_box()
+    huddled = blazeface.Detection(np.array([[0.0, 0], [400, 400]]), eyes_mouth, 0.9)
+    assert huddled.haar_box()[2] < blazeface.KEYPOINTS_MIN_SHARE * 400
+    assert huddled.upright_box() == (0, 0, 400)
+
+
+def test_a_face_on_its_side_with_misread_keypoints_is_found_and_turned_upright():
+    """frl_london 010 turned on its side (by -90 degrees): BlazeFace finds it, its eyes and mouth
+    misread into a Haar box of half the face, under the smallest face searched; it was lost so. Looked
+    at about its own box, the look turned a quarter back holds it upright."""
+    from emrec.acquisition import fallback_found
+    from emrec.groundtruth import rotated
+
+    upright = read_image(Path(__file__).parent / "fixtures_detection" / "london_010_neutral.jpg")
+    image = rotated(upright, np.zeros((1, 2)), -90.0)[0]
+    grey = equalised_grey(image)
+    options = DetectorOptions()
+    found = blazeface.detect(grey, 0.2 * min(grey.shape))[0]
+    own = float((found.corners[1] - found.corners[0]).max())
+    assert found.haar_box()[2] < min(blazeface.KEYPOINTS_MIN_SHARE * own, 0.2 * min(grey.shape))
+    (box, turn), = fallback_found(grey, options)
+    assert blazeface.angle_between(turn, 90.0) < 15 and box.w > own
+    rec = Recognizer()
+    turned, level = rec.recognize(image), rec.recognize(upright)
+    assert blazeface.angle_between(turned.face["rotation"], 90.0) < 15
+    assert turned.emotion == level.emotion
+
+
 def test_a_small_face_is_taken_as_found_not_looked_at_turned():
     """Under VERIFY_MIN_FACE px BlazeFace's looks at a face's surroundings score it too unevenly
     to tell the way up, its keypoints too unevenly to tell the roll: such a face is taken as
