@@ -124,7 +124,7 @@ class Detection:
         put that under KEYPOINTS_MIN_SHARE of the detection's own box's side (misread), a square
         of its own box's side about that box's centre. A face on its side found with its eyes
         and mouth misread gives a Haar box of half the face or less, whose surroundings don't hold
-        the face (6 of frl_london's 204 faces turned by 90 degrees were lost so)."""
+        the face (5 of the 6 of frl_london's 102 neutral faces lost at ±90 degrees, bench_rotation)."""
         box = self.haar_box()
         own = float((self.corners[1] - self.corners[0]).max())
         if box[2] >= KEYPOINTS_MIN_SHARE * own:
