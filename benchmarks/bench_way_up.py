@@ -77,8 +77,16 @@ def decide(image: np.ndarray, degrees: float) -> tuple[bool, bool] | None:
     if not found:
         return None
     truth = -degrees  # rotated turns counter-clockwise on screen; roll is the rotation that levels
-    alone = blazeface.upright(grey, found[0])[0]
-    asked = blazeface.upright(grey, found[0], confirm=lambda d: cascade_sees_upright(grey, d))[0]
+    consulted = []
+
+    def confirm(d) -> bool:
+        consulted.append(d)
+        return cascade_sees_upright(grey, d)
+
+    asked = blazeface.upright(grey, found[0], confirm=confirm)[0]
+    # One run of the four looks for both: upright consults confirm only where, without it, it
+    # returns the detection as given; elsewhere its answer is the one it gives without.
+    alone = found[0] if consulted else asked
     return tuple(blazeface.angle_between(blazeface.roll(d.keypoints), truth) < RIGHT_WITHIN for d in (alone, asked))
 
 
