@@ -36,7 +36,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_points import SHARED, frl_items, locate  # noqa: E402
 
-from emrec import Recognizer  # noqa: E402
+from emrec import Recognizer, load_dataset  # noqa: E402
 from emrec.atomic import write_text_atomically  # noqa: E402
 from emrec.errors import StepError  # noqa: E402
 from emrec.groundtruth import rotated  # noqa: E402
@@ -100,6 +100,27 @@ def run(rec: Recognizer, items, smiling: list[Path], angles) -> dict:
     return out
 
 
+def run_emotions(rec: Recognizer, samples, angles) -> dict:
+    """{angle: figures} of one recognizer on labelled images without points ((path, label) pairs,
+    the sign alternating as above): the share answered as unrotated and as labelled."""
+    t = time.perf_counter()
+    emotions = {a: [] for a in angles}
+    for i, (path, _) in enumerate(samples):
+        img = cv2.imread(str(path))
+        for angle in angles:
+            deg = signed(angle, i)
+            emotions[angle].append(_emotion_of(rec, rotated(img, np.zeros((0, 2)), deg)[0] if deg else img))
+    base = emotions[angles[0]]
+    recognised = [i for i, v in enumerate(base) if v is not None]
+    out = {angle: {"n_images": len(samples), "n_recognised_unrotated": len(recognised),
+                   "found": sum(v is not None for v in em) / len(em) if em else None,
+                   "emotion_same": sum(em[i] == base[i] for i in recognised) / len(recognised) if recognised else None,
+                   "emotion_correct": sum(v == label for v, (_, label) in zip(em, samples)) / len(em) if em else None}
+           for angle, em in emotions.items()}
+    out["seconds"] = time.perf_counter() - t
+    return out
+
+
 def _emotion_of(rec: Recognizer, image) -> str | None:
     try:
         return emotion(rec, rec.analyse(image))
@@ -113,10 +134,14 @@ def _fmt(v) -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--backends", default=",".join(POINT_BACKENDS), help="comma-separated: contour,landmarks")
+    ap.add_argument("--backends", default=",".join(POINT_BACKENDS),
+                    help="comma-separated: contour,landmarks (empty: none, with --taiwanese-every)")
     ap.add_argument("--angles", default=",".join(f"{a:g}" for a in ANGLES),
                     help="comma-separated degrees (0, the reference of 'emotion as unrotated', is run where not given)")
     ap.add_argument("--limit", type=int, default=0, help="only the first N persons (0: all 102)")
+    ap.add_argument("--taiwanese-every", type=int, default=0, metavar="N",
+                    help="also the emotion of every Nth taiwanese image (another population; no points), "
+                         "the default model only (0: not run)")
     ap.add_argument("--json", help="also write the figures to this file")
     args = ap.parse_args()
     cv2.setNumThreads(1)
@@ -131,22 +156,42 @@ def main() -> int:
     smiling = [root / "smiling" / p.name.replace("_03.jpg", "_08.jpg") for p, _, _ in items]
     smiling = [p for p in smiling if p.exists()]
     results: dict[str, dict] = {}
-    for backend in args.backends.split(","):
+    for backend in filter(None, args.backends.split(",")):  # "": taiwanese alone
         for align in (False, True):
             key = f"{backend} align={'on' if align else 'off'}"
             results[key] = run(Recognizer(points=backend, align=align), items, smiling, angles)
             print(f"{key}: {results[key]['seconds']:.1f} s", flush=True)
 
-    print(f"\n== {len(items)} delineated neutral faces (points), {len(items) + len(smiling)} neutral + smiling images"
-          " (emotion); angle sign alternating by image ==")
-    print("| backend | align | degrees | faces found | mean NME | faces < 0.10 | emotion as unrotated | emotion correct |")
-    print("|---|---|---:|---:|---:|---:|---:|---:|")
+    if args.taiwanese_every:
+        taiwanese = SHARED / "taiwanese"
+        if taiwanese.exists():
+            samples = [(Path(s.path), s.emotion) for s in load_dataset(taiwanese).samples][:: args.taiwanese_every]
+            results["taiwanese"] = run_emotions(Recognizer(), samples, angles)
+            print(f"taiwanese (every {args.taiwanese_every}th image, the default model): "
+                  f"{results['taiwanese']['seconds']:.1f} s", flush=True)
+        else:
+            print(f"taiwanese: skipped, {taiwanese} not found (research-only data, not shipped)")
+
+    tw = results.pop("taiwanese", None)
+    if results:
+        print(f"\n== {len(items)} delineated neutral faces (points), {len(items) + len(smiling)} neutral + smiling images"
+              " (emotion); angle sign alternating by image ==")
+        print("| backend | align | degrees | faces found | mean NME | faces < 0.10 | emotion as unrotated | emotion correct |")
+        print("|---|---|---:|---:|---:|---:|---:|---:|")
     for key, r in results.items():
         backend, align = key.split(" align=")
         for angle in angles:
             f = r[angle]
             print(f"| {backend} | {align} | {'±' if angle else ''}{angle:g} | {_fmt(f['found'])} | {_fmt(f['mean_nme'])} | "
                   f"{_fmt(f['share_below_0.10'])} | {_fmt(f['emotion_same'])} | {_fmt(f['emotion_correct'])} |")
+    if tw is not None:
+        print(f"\n== taiwanese, every {args.taiwanese_every}th image ({tw[angles[0]]['n_images']}), the default model"
+              " (landmarks, aligned); angle sign alternating by image ==")
+        print("| degrees | faces found | emotion as unrotated | emotion correct |")
+        print("|---:|---:|---:|---:|")
+        for angle in angles:
+            f = tw[angle]
+            print(f"| {'±' if angle else ''}{angle:g} | {_fmt(f['found'])} | {_fmt(f['emotion_same'])} | {_fmt(f['emotion_correct'])} |")
     for key, r in results.items():
         base = r[angles[0]]
         print(f"\n{key}: emotion recognised on {base['n_recognised_unrotated']} of {base['n_emotion_images']} unrotated images")
@@ -158,7 +203,8 @@ def main() -> int:
                       + (" ..." if len(fails) > 6 else ""))
     if args.json:
         write_text_atomically(args.json, json.dumps({"command": sys.argv, "results": {
-            k: {str(a): v for a, v in r.items()} for k, r in results.items()}}, indent=1))
+            k: {str(a): v for a, v in r.items()} for k, r in {**results, **({"taiwanese": tw} if tw else {})}.items()}},
+            indent=1))
     return 0
 
 

@@ -8,7 +8,8 @@ disagree (confirm = emrec.acquisition.cascade_sees_upright), image by image in t
 Each image is turned about its centre by +angle and by -angle (emrec.groundtruth.rotated, borders
 replicated); BlazeFace's most confident face (at the default smallest face, a fifth of the shorter
 side) is looked at both ways, and a decision counts as right where the roll of the detection it
-gives (emrec.blazeface.roll) is within 30 degrees of the truth. Sets: frl_london's 204 images;
+gives (emrec.blazeface.roll) is within 30 degrees of the truth; the median error is the final
+decision's (with the cascade), over all faces found. Sets: frl_london's 204 images;
 the same with bench_occlusion's surgical mask (drawn from each face's 68 landmarks: BlazeFace
 scores a masked face alike either way up, so the margin must hold there); every fourth taiwanese
 image, another population (research-only data, read in place, skipped where absent). No model
@@ -69,9 +70,10 @@ def images(name: str, limit: int) -> list[tuple[str, np.ndarray]] | None:
     return [(p.name, mask(cv2.imread(str(p)), marks[str(p)])) for p in paths if isinstance(marks[str(p)], np.ndarray)]
 
 
-def decide(image: np.ndarray, degrees: float) -> tuple[bool, bool] | None:
+def decide(image: np.ndarray, degrees: float) -> tuple[bool, bool, float] | None:
     """Whether the looks alone, and with the cascade's opinion, read the turned face's roll
-    right; None where BlazeFace finds no face."""
+    right, and how far the latter's roll is from the truth (degrees); None where BlazeFace finds
+    no face."""
     grey = equalised_grey(rotated(image, np.zeros((1, 2)), degrees)[0] if degrees else image)
     found = blazeface.detect(grey, 0.2 * min(grey.shape[:2]))
     if not found:
@@ -87,7 +89,8 @@ def decide(image: np.ndarray, degrees: float) -> tuple[bool, bool] | None:
     # One run of the four looks for both: upright consults confirm only where, without it, it
     # returns the detection as given; elsewhere its answer is the one it gives without.
     alone = found[0] if consulted else asked
-    return tuple(blazeface.angle_between(blazeface.roll(d.keypoints), truth) < RIGHT_WITHIN for d in (alone, asked))
+    errors = [blazeface.angle_between(blazeface.roll(d.keypoints), truth) for d in (alone, asked)]
+    return errors[0] < RIGHT_WITHIN, errors[1] < RIGHT_WITHIN, errors[1]
 
 
 def run(items: list[tuple[str, np.ndarray]], angles) -> dict:
@@ -96,9 +99,10 @@ def run(items: list[tuple[str, np.ndarray]], angles) -> dict:
         decisions = [d for _, img in items for deg in ({angle, -angle}) if (d := decide(img, deg)) is not None]
         n = len(decisions)
         out[f"{angle:g}"] = {"faces": n, "looked_for": len(items) * len({angle, -angle}),
-                      "right_alone": sum(a for a, _ in decisions) / n if n else None,
-                      "right_with_cascade": sum(b for _, b in decisions) / n if n else None,
-                      "changed": sum(a != b for a, b in decisions)}
+                      "right_alone": sum(a for a, _, _ in decisions) / n if n else None,
+                      "right_with_cascade": sum(b for _, b, _ in decisions) / n if n else None,
+                      "changed": sum(a != b for a, b, _ in decisions),
+                      "median_error": float(np.median([e for _, _, e in decisions])) if n else None}
     return out
 
 
@@ -116,8 +120,8 @@ def main() -> int:
     cv2.setNumThreads(1)
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     results = {}
-    print("\n| set | degrees | faces | right, looks alone | right, with the cascade | changed |")
-    print("|---|---:|---:|---:|---:|---:|")
+    print("\n| set | degrees | faces | right, looks alone | right, with the cascade | changed | median error, degrees |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
     for name in sets:
         t = time.perf_counter()
         items = images(name, args.limit)
@@ -126,8 +130,9 @@ def main() -> int:
         results[name] = run(items, angles)
         for angle, f in list(results[name].items()):
             alone, asked = (f"{v:.3f}" if v is not None else "-" for v in (f["right_alone"], f["right_with_cascade"]))
-            print(f"| {name} | {'±' if angle != '0' else ''}{angle} | {f['faces']} of {f['looked_for']} | {alone} | {asked} | {f['changed']} |",
-                  flush=True)
+            error = f"{f['median_error']:.1f}" if f["median_error"] is not None else "-"
+            print(f"| {name} | {'±' if angle != '0' else ''}{angle} | {f['faces']} of {f['looked_for']} | {alone} | {asked} "
+                  f"| {f['changed']} | {error} |", flush=True)
         results[name]["seconds"] = time.perf_counter() - t
     if args.json:
         write_text_atomically(args.json, json.dumps({"command": sys.argv, "results": results}, indent=1))

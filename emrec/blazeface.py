@@ -94,6 +94,15 @@ KEYPOINTS_MIN_SHARE = 0.8
 #: look of the face upside down reads it turned by about 180 degrees from the truth, one of it on
 #: its side within about 45 (frl_london turned by 45-180 degrees, twenty-fourth session).
 DISAGREE_DEGREES = 90.0
+#: upright's looks that agree on the way up read the face's roll differently where their rolls
+#: are this far apart, degrees: two readings 20 degrees apart can't both be within 10 of the
+#: truth (UPRIGHT_MAX_ROLL's), and the more confident look is the one nearer the truth. A face
+#: on its side is read by its unturned look as turned by 40-60 degrees, by the look turned a
+#: quarter back at about 90, and that look scores higher by less than TURN_MARGIN. Of the looks
+#: scoring higher so (frl_london and taiwanese turned by ±45, ±60, ±75 and ±90 degrees; 4 and
+#: 137 of them), the more confident one's roll was the nearer the truth in each; at ±45 and ±60
+#: on London none are so far apart (twenty-fifth session, docs/bench_way_up.txt).
+ROLL_APART_DEGREES = 20.0
 
 
 @dataclass(frozen=True)
@@ -348,8 +357,10 @@ def upright(grey: np.ndarray, detection: Detection,
 
     Looks at the square about its upright_box that face_score looks at, turned by each quarter; a
     detection centred in it is the face. A turn is taken where it scores TURN_MARGIN over the
-    unturned look; else the detection is returned as given (its keypoints from the look that
-    found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
+    unturned look, or where it scores higher and reads the roll ROLL_APART_DEGREES or more
+    otherwise while agreeing on the way up (a face on its side, which the look as it lies reads
+    turned by 40-60 degrees); else the detection is returned as given (its keypoints from the
+    look that found it), so a face the right way up keeps the box it had. ~8 ms for the four looks.
 
     confirm : where the best turned look scores over the unturned one by less than TURN_MARGIN
         and the two disagree on which way is up (their rolls DISAGREE_DEGREES or more apart), a
@@ -371,7 +382,10 @@ def upright(grey: np.ndarray, detection: Detection,
     turned = about.unturned(seen, turn)
     if best[0].score > score + TURN_MARGIN:
         return turned, turn
-    if (confirm is not None and angle_between(roll(turned.keypoints), roll(detection.keypoints)) >= DISAGREE_DEGREES
+    apart = angle_between(roll(turned.keypoints), roll(detection.keypoints))
+    if ROLL_APART_DEGREES <= apart < DISAGREE_DEGREES:
+        return turned, turn
+    if (confirm is not None and apart >= DISAGREE_DEGREES
             and confirm(turned) and not confirm(detection)):
         return turned, turn
     return detection, 0

@@ -76,6 +76,20 @@ def test_bench_rotation_finds_tilted_faces_with_alignment(tmp_path):
     assert tilted["n_emotion_images"] == 4 and 0.0 <= tilted["emotion_same"] <= 1.0
 
 
+def test_bench_rotation_measures_labelled_images_without_points(monkeypatch):
+    """run_emotions, the part of --taiwanese-every (a population without points): the fixtures'
+    persons 001 and 003 turned by +90 and -90 degrees (the sign alternates by image) are answered
+    as upright, 003's neutral face read as happy both ways (the model's error, not the turn's)."""
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    import bench_rotation
+
+    samples = [(REPO / "tests" / "fixtures" / f"london_{p}_neutral.jpg", "neutral") for p in ("001", "003")]
+    res = bench_rotation.run_emotions(Recognizer(), samples, [0.0, 90.0])
+    for angle in (0.0, 90.0):
+        assert res[angle]["n_images"] == res[angle]["n_recognised_unrotated"] == 2 and res[angle]["found"] == 1.0
+        assert res[angle]["emotion_same"] == 1.0 and res[angle]["emotion_correct"] == 0.5
+
+
 def test_occluders_cover_what_they_name(monkeypatch, fixture_images):
     """bench_occlusion's occluders, placed by the landmarks of a London fixture face: sunglasses
     hide the eyes and leave the mouth, the mask hides the mouth and leaves the eyes, clear glasses
@@ -198,6 +212,7 @@ def test_bench_way_up_compares_the_looks_alone_with_the_cascades_opinion(tmp_pat
         assert upright["faces"] == upright["looked_for"] == 3 and turned["looked_for"] == 6
         # Upright, every face is read the right way up, asked or not.
         assert upright["right_alone"] == upright["right_with_cascade"] == 1.0 and upright["changed"] == 0
+        assert upright["median_error"] < 10  # BlazeFace's eyes: a roll within a few degrees
         assert 0 <= turned["right_alone"] <= 1 and 0 <= turned["right_with_cascade"] <= 1
     # London's first three neutral faces turned by 135 degrees both ways: the looks alone read one
     # or more of the six the wrong way up, with the cascade's opinion none.

@@ -402,6 +402,41 @@ def test_looks_that_agree_on_the_way_up_are_not_asked_about():
     assert blazeface.angle_between(blazeface.roll(found.keypoints), -45.0) < 10
 
 
+# A face on its side read imprecisely as it lies (ROLL_APART_DEGREES, twenty-fifth session):
+# person 003's neutral face turned by -90 degrees (clockwise on screen; levelled by +90).
+ON_ITS_SIDE = (FIXTURES / "london_003_neutral.jpg", -90.0)
+
+
+def test_a_face_on_its_side_takes_the_roll_of_the_more_confident_look():
+    """The look as it lies reads the face turned by ~65 degrees, the look turned a quarter back
+    at ~90, and scores it higher by less than TURN_MARGIN: the two agree on the way up (the
+    cascade is not asked) but their readings lie ROLL_APART_DEGREES or more apart, and the more
+    confident one's is taken."""
+    path, degrees = ON_ITS_SIDE
+    grey = equalised_grey(_turned(path, degrees))
+    found = blazeface.detect(grey, 100)[0]
+    about = blazeface._Surroundings.of(grey, found.upright_box())
+    (best, _), unturned = about.best_turn(), about.centred(0)
+    assert unturned.score < best.score <= unturned.score + blazeface.TURN_MARGIN  # scored alike
+    assert blazeface.angle_between(blazeface.roll(found.keypoints), -degrees) > blazeface.ROLL_APART_DEGREES
+    asked = []
+    seen, turn = blazeface.upright(grey, found, confirm=lambda d: asked.append(d) or True)
+    assert turn == 1 and asked == []
+    assert blazeface.angle_between(blazeface.roll(seen.keypoints), -degrees) < 5
+
+
+def test_a_face_on_its_side_read_imprecisely_is_recognised_as_upright():
+    """Read at ~65 degrees, the face was normalised from the fallback's box turned by 57 and
+    read as disgusted (the code before; upright: happy); levelled by the turned look's ~90 the
+    cascade finds it, and it is read as the upright face is."""
+    path, degrees = ON_ITS_SIDE
+    rec = Recognizer()
+    upright, turned = rec.recognize(path), rec.recognize(_turned(path, degrees))
+    assert turned.face["detector"] == "haar"
+    assert blazeface.angle_between(turned.face["rotation"], -degrees) < 10
+    assert turned.emotion == upright.emotion
+
+
 def test_a_detection_is_looked_at_about_its_own_box_where_its_keypoints_are_misread():
     """upright_box: the Haar box from the keypoints, unless that is under KEYPOINTS_MIN_SHARE of
     the detection's own box (a face on its side whose eyes and mouth were misread): then a square
