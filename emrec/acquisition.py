@@ -83,7 +83,8 @@ class DetectorOptions:
         cascade finds false faces: in textures, on a cat, inside a face that is tilted. Faces
         of the first search aren't verified (none of the 1,436 taiwanese and frl_london photos'
         is false; it would cost ~3 ms an image), nor, but in a turned image, faces under
-        VERIFY_MIN_FACE px, which the fallback doesn't tell from textures.
+        VERIFY_MIN_FACE px, which the fallback doesn't tell from textures, unless it sees a
+        face NESTED_GROWTH times their side about them (Glance.encloses).
     upright : with the fallback on, each face it finds is looked at in four quarter turns
         (emrec.blazeface.upright): its keypoints follow a face's roll only to about 90 degrees,
         and an upside-down face is found with them laid out as an upright face's. A face turned
@@ -402,7 +403,7 @@ class Glance:
 
     def __init__(self, grey: np.ndarray, options: DetectorOptions):
         self.grey, self.min_side, self.crop_border = grey, smallest_face_px(grey, options), options.crop_border
-        self._look = self._detections = self._sees_none = None
+        self._look = self._detections = self._sees_none = self._whole = None
         self._upright: dict[int, tuple] = {}
 
     @property
@@ -432,6 +433,22 @@ class Glance:
             self._upright[i] = blazeface.upright(self.grey, self.detections[i],
                                                  confirm=lambda d: cascade_sees_upright(self.grey, d))
         return self._upright[i]
+
+    def encloses(self, face: Box) -> bool:
+        """Whether the network's look at the whole image (one run, made once) sees a face of
+        NESTED_GROWTH times the face's side or more (its own box's longer side) about the face's
+        centre: the cascade's face is then a part of it (verified_faces)."""
+        if self._whole is None:
+            from . import blazeface
+
+            # Where the fallback's own look is the one run on the whole image, it is that look.
+            h, w = self.grey.shape[:2]
+            one = blazeface.windows(h, w, self.min_side) == blazeface.windows(h, w)
+            self._whole = self.detections if one else blazeface.detect(self.grey)
+        cx, cy = face.x + face.w / 2, face.y + face.h / 2
+        return any(float((d.corners[1] - d.corners[0]).max()) >= NESTED_GROWTH * face.w
+                   and d.corners[0][0] <= cx <= d.corners[1][0] and d.corners[0][1] <= cy <= d.corners[1][1]
+                   for d in self._whole)
 
     def sees_no_face(self) -> bool:
         """True where the look can be trusted (SCREEN_MIN_FACE) and no anchor of the network
@@ -483,10 +500,11 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
     verified_faces.
     """
     min_side = smallest_face_px(grey, options)
-    screen = (glance or Glance(grey, options)) if options.screens else None
+    glance = glance or Glance(grey, options)  # no network run until something looks
+    screen = glance if options.screens else None
     faces, retried = _search(grey, options, min_side, screen=screen)
     if retried or turned:
-        faces = verified_faces(grey, faces, options, every_size=turned)
+        faces = verified_faces(grey, faces, options, every_size=turned, glance=glance)
     if not faces and screen is not None and screen.sees_no_face():
         return faces
     short = min(grey.shape[:2])
@@ -508,7 +526,8 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # the replicated border's streaks (frl_london cut a tenth inside the cascade's box: 0.0,
         # with mid-grey 0.78).
         if replaces(found):
-            found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options, every_size=turned)
+            found = verified_faces(grey, [Box(b.x - k, b.y - k, b.w, b.h) for b in found], options, every_size=turned,
+                                   glance=glance)
             if replaces(found):
                 faces = found
     return faces
@@ -536,15 +555,23 @@ def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least:
 #: in a 640x480 frame under its threshold (56 px: 27 of 181 the cascade found; 96 px: 3 of 188),
 #: and textures as faces, where it sees them small (the screen's limit, SCREEN_MIN_FACE).
 VERIFY_MIN_FACE = 80
+#: A face under VERIFY_MIN_FACE px is dropped where the fallback detector sees a face of at least
+#: this many times its side about its centre: the cascade's finer searches find false faces
+#: inside a face they miss (taiwanese turned by ±90 degrees, 256 px images: boxes of 57-69 px
+#: inside the face on its side, ~180 px, read as angry or disgusted; twenty-fifth session). The
+#: fallback's box of a face the cascade finds is 0.8-1.2 of the cascade's side.
+NESTED_GROWTH = 2.0
 
 
 def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
-                   every_size: bool = False) -> list[Box]:
+                   every_size: bool = False, glance: Glance | None = None) -> list[Box]:
     """The cascade's faces of an equalised grey image that the fallback detector finds too, where
     options.verifies: BlazeFace's face_score on a square about each face over its MIN_SCORE
     (emrec.blazeface; with options.upright its upright_score, the face the right way up), or
-    the face under VERIFY_MIN_FACE px (left alone unless every_size). One network run a face
-    (four where it scores over MIN_SCORE and options.upright).
+    the face under VERIFY_MIN_FACE px, unless every_size: kept unless the fallback's look at the
+    whole image sees a face NESTED_GROWTH times its side or more about it (glance.encloses). One
+    network run a face (four where it scores over MIN_SCORE and options.upright); one for all
+    the small faces.
 
     every_size in a turned image (detect_faces): the rotated search looks only where the upright
     one found nothing, on four turned copies, and a false face dropped there is found again a
@@ -561,7 +588,14 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
         upright = _tells_the_way_up(options, f.w)
         return (blazeface.upright_score if upright else blazeface.face_score)(grey, (f.x, f.y, f.w))
 
-    return [f for f in faces if (f.w < VERIFY_MIN_FACE and not every_size) or score(f) > blazeface.MIN_SCORE]
+    glance = glance or Glance(grey, options)
+
+    def kept(f: Box) -> bool:
+        if f.w < VERIFY_MIN_FACE and not every_size:
+            return not glance.encloses(f)
+        return score(f) > blazeface.MIN_SCORE
+
+    return [f for f in faces if kept(f)]
 
 
 def _tells_the_way_up(options: DetectorOptions, side: int) -> bool:

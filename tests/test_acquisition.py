@@ -401,6 +401,48 @@ def test_the_verification_drops_the_false_faces_of_the_later_searches():
         Recognizer(detector=options).recognize(rocket)
 
 
+# frl_london 092's neutral face cut to a square about it, 256 px, the face filling it as
+# taiwanese's do (tests/fixtures_detection/ATTRIBUTION.md).
+NESTED = Path(__file__).parent / "fixtures_detection" / "london_092_neutral_256.jpg"
+
+
+@pytest.mark.parametrize("degrees", [90.0, -90.0])
+def test_a_small_false_face_inside_a_face_on_its_side_is_dropped(degrees):
+    """The face turned on its side: the cascade's first search finds nothing, its retry a box of
+    a quarter of the image inside the face, under VERIFY_MIN_FACE (which BlazeFace doesn't tell
+    from textures, so the code before kept it, and the face was read from it upright). BlazeFace's
+    look at the whole image sees the face, NESTED_GROWTH times that box or more, about it."""
+    from emrec.acquisition import NESTED_GROWTH, _search, smallest_face_px
+    from emrec.groundtruth import rotated
+
+    options = DetectorOptions()
+    image = rotated(read_image(NESTED), np.zeros((0, 2)), degrees)[0]
+    grey = equalised_grey(image)
+    (false,), retried = _search(grey, options, smallest_face_px(grey, options))
+    assert retried and false.w < VERIFY_MIN_FACE
+    assert Glance(grey, options).encloses(false) and not Glance(grey, options).encloses(Box(0, 0, 200, 200))
+    assert NESTED_GROWTH * false.w <= max(grey.shape)
+    assert detect_faces(grey, options) == []
+    # The face is found by the fallback, turned upright and found there by the cascade, whole.
+    face = Recognizer().recognize(image).face
+    assert face["detector"] == "haar" and face["box"][2] > 2 * false.w
+    assert blazeface.angle_between(face["rotation"], -degrees) < 10
+
+
+def test_a_small_true_face_is_not_enclosed():
+    """A fixture face shrunk to 64 px in a 320 px grey frame: the cascade's box and BlazeFace's
+    own box are the same face, about the same size, so nothing encloses it."""
+    img = cv2.resize(read_image(FIXTURES / "london_001_neutral.jpg"), (150, 150), interpolation=cv2.INTER_AREA)
+    frame = np.full((320, 320, 3), 128, np.uint8)
+    frame[85:235, 85:235] = img
+    grey = equalised_grey(frame)
+    options = DetectorOptions(min_face_fraction=0.1)
+    faces = detect_faces(grey, replace(options, verify=False))
+    assert faces and faces[0].w < VERIFY_MIN_FACE
+    assert not Glance(grey, options).encloses(faces[0])
+    assert verified_faces(grey, faces[:1], options) == faces[:1]
+
+
 def test_the_cat_is_no_face():
     """chelsea, the cat of the faceless photos: unverified, the default model's rotated search finds
     a face in the image turned by -20 degrees (80 px; dropped, the bordered search finds it 78 px)
