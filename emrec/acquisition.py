@@ -585,8 +585,9 @@ def verified_faces(grey: np.ndarray, faces: list[Box], options: DetectorOptions,
     # With options.upright, a face must also be the right way up (upright_score): the cascade
     # finds faces in a turned face, the wrong way up, that BlazeFace sees a face in all the same.
     def score(f: Box) -> float:
-        upright = _tells_the_way_up(options, f.w)
-        return (blazeface.upright_score if upright else blazeface.face_score)(grey, (f.x, f.y, f.w))
+        if _tells_the_way_up(options, f.w):
+            return blazeface.upright_score(grey, (f.x, f.y, f.w), confirm=lambda d: cascade_sees_upright(grey, d))
+        return blazeface.face_score(grey, (f.x, f.y, f.w))
 
     glance = glance or Glance(grey, options)
 

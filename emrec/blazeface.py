@@ -328,16 +328,24 @@ def face_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
     return seen.score if seen else 0.0
 
 
-def upright_score(grey: np.ndarray, box: tuple[int, int, int]) -> float:
+def upright_score(grey: np.ndarray, box: tuple[int, int, int],
+                  confirm: Callable[[Detection], bool] | None = None) -> float:
     """face_score, but 0 where the face is not the right way up: where its keypoints say it is
     turned by more than UPRIGHT_MAX_ROLL, or where the box's surroundings turned by a quarter
-    turn, or upside down, hold a face BlazeFace is TURN_MARGIN more confident of (QUARTER_TURNS).
-    The cascade finds faces in turned faces (a face on its side searched turned by 40 degrees,
-    one turned by 135 degrees: false faces, or the face the wrong way up) that the unturned look
-    alone confirms."""
+    turn, or upside down, hold a face BlazeFace is TURN_MARGIN more confident of (QUARTER_TURNS),
+    or less but disagreeing on the way up, where confirm holds that look and not the unturned
+    one (upright's second opinion). The cascade finds faces in turned faces (a face on its side
+    searched turned by 40 degrees, one turned by 135 degrees: false faces, or the face the wrong
+    way up) that the unturned look alone confirms; an upside-down taiwanese face in 1 of 10 is
+    scored alike both ways up (docs/bench_way_up.txt, the looks alone at ±180)."""
     about = _Surroundings.of(grey, box)
     seen = about.centred(0)
-    if seen is None or abs(roll(seen.keypoints)) > UPRIGHT_MAX_ROLL or about.better_turn(seen.score):
+    if seen is None or abs(roll(seen.keypoints)) > UPRIGHT_MAX_ROLL:
+        return 0.0
+    best = about.best_turn()
+    if best is not None and best[0].score > seen.score and (
+            best[0].score > seen.score + TURN_MARGIN
+            or _the_other_way_up(about.unturned(*best), about.unturned(seen, 0), confirm)):
         return 0.0
     return seen.score
 
@@ -385,10 +393,16 @@ def upright(grey: np.ndarray, detection: Detection,
     apart = angle_between(roll(turned.keypoints), roll(detection.keypoints))
     if ROLL_APART_DEGREES <= apart < DISAGREE_DEGREES:
         return turned, turn
-    if (confirm is not None and apart >= DISAGREE_DEGREES
-            and confirm(turned) and not confirm(detection)):
+    if _the_other_way_up(turned, detection, confirm):
         return turned, turn
     return detection, 0
+
+
+def _the_other_way_up(turned: Detection, as_found: Detection, confirm: Callable[[Detection], bool] | None) -> bool:
+    """The second opinion on two looks that score alike: they disagree on which way is up (rolls
+    DISAGREE_DEGREES or more apart), and confirm holds the turned look and not the face as found."""
+    return (confirm is not None and angle_between(roll(turned.keypoints), roll(as_found.keypoints)) >= DISAGREE_DEGREES
+            and confirm(turned) and not confirm(as_found))
 
 
 def angle_between(a: float, b: float) -> float:
@@ -430,11 +444,6 @@ class _Surroundings:
         its turn; None where none of them holds a face."""
         looks = [(seen, turn) for turn in QUARTER_TURNS[1:] if (seen := self.centred(turn)) is not None]
         return max(looks, key=lambda st: st[0].score, default=None)
-
-    def better_turn(self, score: float) -> tuple[Detection, int] | None:
-        """best_turn where it scores TURN_MARGIN over `score`, the unturned look's; else None."""
-        best = self.best_turn()
-        return best if best is not None and best[0].score > score + TURN_MARGIN else None
 
     def unturned(self, seen: Detection, turn: int) -> Detection:
         """A detection of the square turned by `turn` in the image's pixels."""

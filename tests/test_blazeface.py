@@ -388,6 +388,19 @@ def test_a_face_its_looks_score_alike_is_recognised_as_upright(path, degrees):
     assert turned.emotion == upright.emotion
 
 
+@pytest.mark.parametrize("path, degrees", ALIKE, ids=lambda v: getattr(v, "stem", str(v)))
+def test_the_verification_asks_the_cascade_where_the_looks_score_alike(path, degrees):
+    """upright_score, the verification of the cascade's later faces: a face whose looks score
+    alike passes as upright on the looks alone (read the wrong way up), not with the cascade's
+    opinion, which holds the other way up."""
+    from emrec.acquisition import cascade_sees_upright
+
+    grey = equalised_grey(_turned(path, degrees))
+    box = blazeface.detect(grey, 100)[0].haar_box()
+    assert blazeface.upright_score(grey, box) > blazeface.MIN_SCORE
+    assert blazeface.upright_score(grey, box, confirm=lambda d: cascade_sees_upright(grey, d)) == 0.0
+
+
 def test_looks_that_agree_on_the_way_up_are_not_asked_about():
     """A face turned by 45 degrees: its unturned look and the look turned back a quarter both
     read it so, and score alike; nothing is to be decided and the cascade is not run."""
