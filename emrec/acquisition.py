@@ -82,9 +82,11 @@ class DetectorOptions:
         too (verified_faces). Those searches look at many more windows than the first, where the
         cascade finds false faces: in textures, on a cat, inside a face that is tilted. Faces
         of the first search aren't verified (none of the 1,436 taiwanese and frl_london photos'
-        is false; it would cost ~3 ms an image), nor, but in a turned image, faces under
-        VERIFY_MIN_FACE px, which the fallback doesn't tell from textures, unless it sees a
-        face NESTED_GROWTH times their side about them (Glance.encloses).
+        is false; it would cost ~3 ms an image) but, with upright on, those grouped from
+        WEAK_NEIGHBOURS windows or fewer (a turned face found the wrong way up); nor, but in a
+        turned image, faces under VERIFY_MIN_FACE px, which the fallback doesn't tell from
+        textures, unless it sees a face NESTED_GROWTH times their side about them
+        (Glance.encloses).
     upright : with the fallback on, each face it finds is looked at in four quarter turns
         (emrec.blazeface.upright): its keypoints follow a face's roll only to about 90 degrees,
         and an upside-down face is found with them laid out as an upright face's. A face turned
@@ -356,15 +358,17 @@ def shrunk_for_detection(grey: np.ndarray, scale: float) -> np.ndarray:
 
 
 def _run_cascade(grey: np.ndarray, scale: float, scale_factor: float, min_neighbors: int,
-                 min_px: int, max_px: int | None = None) -> list[Box]:
+                 min_px: int, max_px: int | None = None) -> list[tuple[Box, int]]:
+    """The cascade's boxes in input pixels, each with its number of neighbours (the windows
+    grouped into it: detectMultiScale2, whose boxes are detectMultiScale's)."""
     small = grey if scale == 1.0 else shrunk_for_detection(grey, scale)
     max_size = (max_px, max_px) if max_px else None
-    found = _cascade().detectMultiScale(
+    found, neighbours = _cascade().detectMultiScale2(
         small, scaleFactor=scale_factor, minNeighbors=min_neighbors, minSize=(min_px, min_px),
         **({"maxSize": max_size} if max_size else {}),
     )
-    return [Box(int(round(x / scale)), int(round(y / scale)), int(round(bw / scale)), int(round(bh / scale)))
-            for x, y, bw, bh in (found if len(found) else [])]
+    return [(Box(int(round(x / scale)), int(round(y / scale)), int(round(bw / scale)), int(round(bh / scale))), int(n))
+            for (x, y, bw, bh), n in zip(found if len(found) else [], np.ravel(neighbours))]
 
 
 def smallest_face_px(grey: np.ndarray, options: DetectorOptions) -> int:
@@ -502,9 +506,14 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
     min_side = smallest_face_px(grey, options)
     glance = glance or Glance(grey, options)  # no network run until something looks
     screen = glance if options.screens else None
-    faces, retried = _search(grey, options, min_side, screen=screen)
+    faces, retried, weak = _search(grey, options, min_side, screen=screen)
     if retried or turned:
         faces = verified_faces(grey, faces, options, every_size=turned, glance=glance)
+    elif weak and options.verifies and options.turns_upright:
+        # The first search's faces held by the fewest windows: where the input is turned, a face
+        # found the wrong way up or inside a face on its side (WEAK_NEIGHBOURS).
+        dropped = set(weak) - set(verified_faces(grey, weak, options, glance=glance))
+        faces = [f for f in faces if f not in dropped]
     if not faces and screen is not None and screen.sees_no_face():
         return faces
     short = min(grey.shape[:2])
@@ -514,7 +523,7 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
         # On the first search's shrunk image (one shrunk for larger faces finds larger boxes
         # around any face: 729 of the 1,232 taiwanese ones moved); where a face was found, only
         # the windows of BORDERED_WINDOWS of it and more, and no finer retry.
-        found, _ = _search(bordered, replace(options, retry=False) if faces else options, min_side,
+        found, _, _ = _search(bordered, replace(options, retry=False) if faces else options, min_side,
                            int(BORDERED_WINDOWS * faces[0].w) if faces else 0)
 
         def replaces(found: list[Box]) -> bool:
@@ -534,23 +543,32 @@ def detect_faces(grey: np.ndarray, options: DetectorOptions = DetectorOptions(),
 
 
 def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least: int = 0,
-            screen: Glance | None = None) -> tuple[list[Box], bool]:
+            screen: Glance | None = None) -> tuple[list[Box], bool, list[Box]]:
     """The cascade's faces of at least min_side pixels, on the image shrunk so that such a face is
     options.detection_min_px (then at finer steps on a larger copy where options.retry and none,
     unless the screen's look sees no face); at_least: on the same shrunk image, only the windows
-    of at least so many pixels. With whether they are the retry's."""
+    of at least so many pixels. With whether they are the retry's, and those of them with
+    WEAK_NEIGHBOURS neighbours or fewer."""
     scale = 1.0
     if options.detection_min_px is not None and min_side > options.detection_min_px:
         scale = options.detection_min_px / min_side
-    boxes = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors,
+    found = _run_cascade(grey, scale, options.scale_factor, options.min_neighbors,
                          max(24, int(round(max(min_side, at_least) * scale))))
-    retried = not boxes and options.retry and scale < 1.0 and (screen is None or not screen.sees_no_face())
+    retried = not found and options.retry and scale < 1.0 and (screen is None or not screen.sees_no_face())
     if retried:
         scale = min(1.0, 2 * scale)
-        boxes = _run_cascade(grey, scale, 1.1, options.min_neighbors, max(24, int(round(min_side * scale))))
-    return sorted(boxes, key=lambda b: b.area, reverse=True), retried
+        found = _run_cascade(grey, scale, 1.1, options.min_neighbors, max(24, int(round(min_side * scale))))
+    boxes = sorted((b for b, _ in found), key=lambda b: b.area, reverse=True)
+    return boxes, retried, [b for b, n in found if n <= WEAK_NEIGHBOURS]
 
 
+#: The cascade's first search's faces aren't verified (none of the 1,436 taiwanese and London
+#: photos' is false), but those grouped from this many windows or fewer (minNeighbors 3 keeps 4
+#: or more): in turned images the first search finds faces the wrong way up and inside faces on
+#: their side, held by few windows (taiwanese turned by ±90 / ±135 / ±180 degrees: 24 / 16 / 13
+#: of the 31 / 28 / 17 images with a first-search face there), a face upright by many (London's
+#: 4-5 on 8 of 198 photos, taiwanese's 5 on 1 of 612, bench_core's image 39; twenty-fifth session).
+WEAK_NEIGHBOURS = 5
 #: verified_faces leaves faces under this side alone: BlazeFace scores London faces placed small
 #: in a 640x480 frame under its threshold (56 px: 27 of 181 the cascade found; 96 px: 3 of 188),
 #: and textures as faces, where it sees them small (the screen's limit, SCREEN_MIN_FACE).

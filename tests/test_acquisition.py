@@ -418,7 +418,7 @@ def test_a_small_false_face_inside_a_face_on_its_side_is_dropped(degrees):
     options = DetectorOptions()
     image = rotated(read_image(NESTED), np.zeros((0, 2)), degrees)[0]
     grey = equalised_grey(image)
-    (false,), retried = _search(grey, options, smallest_face_px(grey, options))
+    (false,), retried, _ = _search(grey, options, smallest_face_px(grey, options))
     assert retried and false.w < VERIFY_MIN_FACE
     assert Glance(grey, options).encloses(false) and not Glance(grey, options).encloses(Box(0, 0, 200, 200))
     assert NESTED_GROWTH * false.w <= max(grey.shape)
@@ -427,6 +427,27 @@ def test_a_small_false_face_inside_a_face_on_its_side_is_dropped(degrees):
     face = Recognizer().recognize(image).face
     assert face["detector"] == "haar" and face["box"][2] > 2 * false.w
     assert blazeface.angle_between(face["rotation"], -degrees) < 10
+
+
+def test_a_face_the_first_search_finds_upside_down_is_verified():
+    """The same face upside down: the cascade's first search finds it the wrong way up, grouped
+    from WEAK_NEIGHBOURS windows or fewer (upright: many more), so it is verified as the later
+    searches' faces are, and BlazeFace's looks with the cascade's opinion hold it the other way
+    up. The code before read it upside down; now it is turned upright."""
+    from emrec.acquisition import _search, smallest_face_px
+    from emrec.groundtruth import rotated
+
+    options = DetectorOptions()
+    upright = read_image(NESTED)
+    image = rotated(upright, np.zeros((0, 2)), 180.0)[0]
+    grey = equalised_grey(image)
+    (found,), retried, weak = _search(grey, options, smallest_face_px(grey, options))
+    assert not retried and weak == [found] and found.w >= VERIFY_MIN_FACE
+    assert _search(equalised_grey(upright), options, smallest_face_px(grey, options))[2] == []
+    assert detect_faces(grey, replace(options, verify=False)) == [found]
+    assert detect_faces(grey, options) == []
+    face = Recognizer().recognize(image).face
+    assert face["detector"] == "haar" and blazeface.angle_between(face["rotation"], 180.0) < 10
 
 
 def test_a_small_true_face_is_not_enclosed():
