@@ -567,7 +567,8 @@ def _search(grey: np.ndarray, options: DetectorOptions, min_side: int, at_least:
 #: or more): in turned images the first search finds faces the wrong way up and inside faces on
 #: their side, held by few windows (taiwanese turned by ±90 / ±135 / ±180 degrees: 24 / 16 / 13
 #: of the 31 / 28 / 17 images with a first-search face there), a face upright by many (London's
-#: 4-5 on 8 of 198 photos, taiwanese's 5 on 1 of 612, bench_core's image 39; twenty-fifth session).
+#: 4-5 on 9 of its 204 photos, which pay the look, ~11 ms, with the same results; taiwanese's 5
+#: on 1 of 612; bench_core's image 39; twenty-fifth session).
 WEAK_NEIGHBOURS = 5
 #: verified_faces leaves faces under this side alone: BlazeFace scores London faces placed small
 #: in a 640x480 frame under its threshold (56 px: 27 of 181 the cascade found; 96 px: 3 of 188),
