@@ -15,6 +15,11 @@ align=...), the backend's shipped model):
   answer of the model's emotion stage, the single-phase one for the shipped models) is the same as on the unrotated image with the same recognizer, of the
   images recognised unrotated (a failure at an angle counts as changed); and the share of all
   images recognised as their label (neutral, happy).
+
+--taiwanese-every N: also the emotion alone (as above; taiwanese has no manual points) of every
+Nth taiwanese image (another population, research-only, read in place, skipped where absent),
+with the default model; it was trained on these faces, so "as unrotated" is the measure.
+--backends "" runs that alone.
 """
 
 from __future__ import annotations
@@ -162,17 +167,16 @@ def main() -> int:
             results[key] = run(Recognizer(points=backend, align=align), items, smiling, angles)
             print(f"{key}: {results[key]['seconds']:.1f} s", flush=True)
 
+    tw = None
     if args.taiwanese_every:
         taiwanese = SHARED / "taiwanese"
         if taiwanese.exists():
             samples = [(Path(s.path), s.emotion) for s in load_dataset(taiwanese).samples][:: args.taiwanese_every]
-            results["taiwanese"] = run_emotions(Recognizer(), samples, angles)
-            print(f"taiwanese (every {args.taiwanese_every}th image, the default model): "
-                  f"{results['taiwanese']['seconds']:.1f} s", flush=True)
+            tw = run_emotions(Recognizer(), samples, angles)
+            print(f"taiwanese (every {args.taiwanese_every}th image, the default model): {tw['seconds']:.1f} s", flush=True)
         else:
             print(f"taiwanese: skipped, {taiwanese} not found (research-only data, not shipped)")
 
-    tw = results.pop("taiwanese", None)
     if results:
         print(f"\n== {len(items)} delineated neutral faces (points), {len(items) + len(smiling)} neutral + smiling images"
               " (emotion); angle sign alternating by image ==")
