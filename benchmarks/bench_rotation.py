@@ -80,25 +80,18 @@ def run(rec: Recognizer, items, smiling: list[Path], angles) -> dict:
             else:
                 p["errors"].append(float(result.mean()))
                 emotions[angle][f"neutral/{path.name}"] = emotion(rec, a)
-    for i, path in enumerate(smiling):
-        img = cv2.imread(str(path))
-        for angle in angles:
-            deg = signed(angle, i)
-            image = rotated(img, np.zeros((0, 2)), deg)[0] if deg else img
-            emotions[angle][f"smiling/{path.name}"] = _emotion_of(rec, image)
-    base = emotions[angles[0]]
-    recognised = [k for k, v in base.items() if v is not None]
+    for angle, found in _turned_emotions(rec, smiling, angles).items():
+        emotions[angle].update({f"smiling/{path.name}": e for path, e in found.items()})
+    labels = {k: LABELS[k.split("/")[0]] for k in emotions[angles[0]]}
     out = {}
     for angle in angles:
         e = np.array(points[angle]["errors"])
-        em = emotions[angle]
         out[angle] = {
             "n_images": n, "found": len(e) / n if n else None,
             "mean_nme": float(e.mean()) if len(e) else None,
             "share_below_0.10": float(np.sum(e < 0.10) / n) if n else None,
-            "n_emotion_images": len(em), "n_recognised_unrotated": len(recognised),
-            "emotion_same": sum(em[k] == base[k] for k in recognised) / len(recognised) if recognised else None,
-            "emotion_correct": sum(v == LABELS[k.split("/")[0]] for k, v in em.items()) / len(em) if em else None,
+            "n_emotion_images": len(emotions[angle]),
+            **_emotion_shares(emotions[angle], emotions[angles[0]], labels),
             "failures": points[angle]["failures"],
         }
     out["seconds"] = time.perf_counter() - t
@@ -109,21 +102,34 @@ def run_emotions(rec: Recognizer, samples, angles) -> dict:
     """{angle: figures} of one recognizer on labelled images without points ((path, label) pairs,
     the sign alternating as above): the share answered as unrotated and as labelled."""
     t = time.perf_counter()
-    emotions = {a: [] for a in angles}
-    for i, (path, _) in enumerate(samples):
-        img = cv2.imread(str(path))
-        for angle in angles:
-            deg = signed(angle, i)
-            emotions[angle].append(_emotion_of(rec, rotated(img, np.zeros((0, 2)), deg)[0] if deg else img))
-    base = emotions[angles[0]]
-    recognised = [i for i, v in enumerate(base) if v is not None]
-    out = {angle: {"n_images": len(samples), "n_recognised_unrotated": len(recognised),
-                   "found": sum(v is not None for v in em) / len(em) if em else None,
-                   "emotion_same": sum(em[i] == base[i] for i in recognised) / len(recognised) if recognised else None,
-                   "emotion_correct": sum(v == label for v, (_, label) in zip(em, samples)) / len(em) if em else None}
+    emotions = _turned_emotions(rec, [path for path, _ in samples], angles)
+    labels = dict(samples)
+    out = {angle: {"n_images": len(samples), "found": sum(v is not None for v in em.values()) / len(em) if em else None,
+                   **_emotion_shares(em, emotions[angles[0]], labels)}
            for angle, em in emotions.items()}
     out["seconds"] = time.perf_counter() - t
     return out
+
+
+def _turned_emotions(rec: Recognizer, paths: list[Path], angles) -> dict[float, dict[Path, str | None]]:
+    """{angle: {path: emotion, None where a step failed}} of images without points, each turned by
+    its signed angle."""
+    emotions: dict[float, dict[Path, str | None]] = {a: {} for a in angles}
+    for i, path in enumerate(paths):
+        img = cv2.imread(str(path))
+        for angle in angles:
+            deg = signed(angle, i)
+            emotions[angle][path] = _emotion_of(rec, rotated(img, np.zeros((0, 2)), deg)[0] if deg else img)
+    return emotions
+
+
+def _emotion_shares(em: dict, base: dict, labels: dict) -> dict:
+    """The images recognised unrotated (base), the share of them answered as unrotated, and the
+    share of all answered as labelled; em, base and labels keyed alike."""
+    recognised = [k for k, v in base.items() if v is not None]
+    return {"n_recognised_unrotated": len(recognised),
+            "emotion_same": sum(em[k] == base[k] for k in recognised) / len(recognised) if recognised else None,
+            "emotion_correct": sum(v == labels[k] for k, v in em.items()) / len(em) if em else None}
 
 
 def _emotion_of(rec: Recognizer, image) -> str | None:

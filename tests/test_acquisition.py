@@ -443,7 +443,8 @@ def test_a_face_the_first_search_finds_upside_down_is_verified():
     grey = equalised_grey(image)
     (found,), retried, weak = _search(grey, options, smallest_face_px(grey, options))
     assert not retried and weak == [found] and found.w >= VERIFY_MIN_FACE
-    assert _search(equalised_grey(upright), options, smallest_face_px(grey, options))[2] == []
+    upright_grey = equalised_grey(upright)
+    assert _search(upright_grey, options, smallest_face_px(upright_grey, options))[2] == []
     assert detect_faces(grey, replace(options, verify=False)) == [found]
     assert detect_faces(grey, options) == []
     face = Recognizer().recognize(image).face
