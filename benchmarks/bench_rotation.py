@@ -160,14 +160,15 @@ def main() -> int:
     angles = [float(a) for a in args.angles.split(",")]
     angles = [0.0, *(a for a in angles if a != 0.0)]  # the reference first: run() compares with angles[0]
     root = SHARED / "frl_london"
+    backends = [b for b in args.backends.split(",") if b]  # "": taiwanese alone
     if not root.exists():
         print(f"frl_london: skipped, {root} not found")
-        return 0
-    items = frl_items(root)[: args.limit or None]
+        backends = []
+    items = frl_items(root)[: args.limit or None] if backends else []
     smiling = [root / "smiling" / p.name.replace("_03.jpg", "_08.jpg") for p, _, _ in items]
     smiling = [p for p in smiling if p.exists()]
     results: dict[str, dict] = {}
-    for backend in filter(None, args.backends.split(",")):  # "": taiwanese alone
+    for backend in backends:
         for align in (False, True):
             key = f"{backend} align={'on' if align else 'off'}"
             results[key] = run(Recognizer(points=backend, align=align), items, smiling, angles)
