@@ -2,20 +2,20 @@
 
     .venv/bin/python benchmarks/bench_startup.py [--repeats 5] [--json out.json]
 
-The recogniser imports scikit-learn and skops (which imports every scikit-learn estimator to
-know which types it may load), and through them SciPy and pandas: 3-4 s on a slow machine. The
-command line imports them only in the commands that recognise (emrec/cli.py; `import emrec`
-names its classes lazily, emrec/__init__.py), so its help, its version and its argument errors
-answer without them.
+scikit-learn and skops (which imports every scikit-learn estimator to know which types it may
+load), and through them SciPy and pandas, take 3-4 s to import on a slow machine. The command
+line imports nothing of them to parse (emrec/cli.py; `import emrec` names its classes lazily,
+emrec/__init__.py), and recognising reads the model file's decision functions as arrays
+(emrec.decision, format version 2): only training, and a version 1 model file, import them.
 
-Measured, median of --repeats runs each (seconds, and the ratio to the baseline: what every
-command started with before, the recogniser's module imported):
+Measured, median of --repeats runs each (seconds, and the ratio to the baseline):
   - `emrec --version`, `emrec --help`, `emrec recognize --help`;
   - `emrec recognize --min-face 2 x.jpg` (an argument error);
-  - `import emrec` and `import emrec.facs`;
-  - the baseline, `import emrec.recognizer`;
+  - `import emrec`, `import emrec.facs` and `import emrec.recognizer`;
   - `emrec recognize` of the shipped sample: the first answer, with the model, dlib's 68-point
-    model (~0.7 s) and the warm-up.
+    model (~0.5-0.7 s) and the warm-up;
+  - the baseline: the same with the shipped model written as a version 1 file (its SVMs in skops
+    format alone, as every model was before the twenty-sixth session; a temporary file).
 """
 
 from __future__ import annotations
@@ -25,19 +25,36 @@ import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
 from emrec.atomic import write_text_atomically
+from emrec.recognizer import default_model_path
 
 REPO = Path(__file__).resolve().parents[1]
 HEAVY = ("sklearn", "skops", "scipy", "pandas", "dlib", "emrec.recognizer")
 COMMAND = [sys.executable, "-m", "emrec.cli"]
 PYTHON = [sys.executable, "-c"]
-BASELINE = "import emrec.recognizer (the baseline)"
+BASELINE = "emrec recognize, version 1 model (the baseline)"
 
 
-def runs() -> dict[str, tuple[list[str], int]]:
+def version_1_copy(model: Path, folder: Path) -> Path:
+    """The model file as format version 1 wrote it: without the decision functions' arrays."""
+    from emrec.model import _digest
+
+    body = json.loads(model.read_text(encoding="utf-8"))
+    body.pop("sha256")
+    body["format_version"] = 1
+    for entry in body["svms"].values():
+        entry.pop("decision", None)
+    body["sha256"] = _digest(body)
+    out = folder / "model_version_1.json"
+    out.write_text(json.dumps(body), encoding="utf-8")
+    return out
+
+
+def runs(old_model: Path) -> dict[str, tuple[list[str], int]]:
     """{what: (argv, the exit status it must give)}."""
     return {
         "emrec --version": ([*COMMAND, "--version"], 0),
@@ -46,8 +63,9 @@ def runs() -> dict[str, tuple[list[str], int]]:
         "emrec recognize --min-face 2 x.jpg": ([*COMMAND, "recognize", "--min-face", "2", "x.jpg"], 2),
         "import emrec": ([*PYTHON, "import emrec"], 0),
         "import emrec.facs": ([*PYTHON, "import emrec.facs"], 0),
-        BASELINE: ([*PYTHON, "import emrec.recognizer"], 0),
+        "import emrec.recognizer": ([*PYTHON, "import emrec.recognizer"], 0),
         "emrec recognize (the sample)": ([*COMMAND, "recognize"], 0),
+        BASELINE: ([*COMMAND, "recognize", "--model", str(old_model)], 0),
     }
 
 
@@ -60,10 +78,9 @@ def seconds(argv: list[str], status: int) -> float:
     return took
 
 
-def loaded_by_the_parser() -> list[str]:
-    """The heavy modules that building the command line's parser imports (none, by design)."""
-    code = ("import sys, emrec.cli; emrec.cli.build_parser(); "
-            f"print(' '.join(m for m in {HEAVY!r} if m in sys.modules))")
+def heavy_imports(code: str) -> list[str]:
+    """The heavy modules that running `code` in a new process imports."""
+    code += f"; import sys; print(' '.join(m for m in {HEAVY!r} if m in sys.modules))"
     return subprocess.run([*PYTHON, code], cwd=REPO, capture_output=True, text=True, timeout=300, check=True).stdout.split()
 
 
@@ -75,7 +92,8 @@ def main() -> int:
     if args.repeats < 1:
         ap.error("--repeats must be 1 or more")
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
-    todo = runs()
+    folder = tempfile.TemporaryDirectory(prefix="emrec-startup-")
+    todo = runs(version_1_copy(default_model_path(None), Path(folder.name)))
     times: dict[str, list[float]] = {what: [] for what in todo}
     for _ in range(args.repeats):
         for what, (argv, status) in todo.items():
@@ -85,11 +103,15 @@ def main() -> int:
     print(f"\n== start-up, new process, median of {args.repeats} (s; ratio to the baseline) ==")
     for what, s in median.items():
         print(f"  {what:42s}{s:8.2f}{s / base:8.2f}")
-    heavy = loaded_by_the_parser()
+    heavy = heavy_imports("import emrec.cli; emrec.cli.build_parser()")
+    recognising = heavy_imports("from emrec import Recognizer; from emrec.recognizer import sample_image_path; "
+                                "Recognizer().recognize(sample_image_path())")
+    folder.cleanup()
     print(f"modules the parser imports of {', '.join(HEAVY)}: {', '.join(heavy) or 'none'}")
+    print(f"modules recognising the sample imports of them: {', '.join(recognising) or 'none'}")
     if args.json:
         write_text_atomically(args.json, json.dumps({"median_s": median, "ratio": {w: s / base for w, s in median.items()},
-                                                     "parser_imports": heavy}, indent=1))
+                                                     "parser_imports": heavy, "recognition_imports": recognising}, indent=1))
     return 0
 
 

@@ -13,9 +13,10 @@ from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 
-#: The public names and the module of each, imported on first use (PEP 562): the recogniser
-#: needs scikit-learn and skops, whose imports take 3-4 s on a slow machine, and `emrec --help`,
-#: `emrec --version` or `import emrec.facs` need neither (benchmarks/bench_startup.py).
+#: The public names and the module of each, imported on first use (PEP 562): `emrec --help`,
+#: `emrec --version` or `import emrec.facs` need neither OpenCV nor the recogniser, and training
+#: (EmrecModel.save, Recognizer.train) alone imports scikit-learn and skops, 3-4 s on a slow
+#: machine (benchmarks/bench_startup.py).
 _EXPORTS = {
     "Recognizer": "recognizer", "Result": "recognizer", "FaceResult": "recognizer", "Analysis": "recognizer",
     "TrainingReport": "recognizer", "EvaluationReport": "recognizer",

@@ -33,8 +33,9 @@ def _progress(enabled: bool, desc: str, unit: str = "img"):
     return lambda items: tqdm(items, desc=desc, unit=unit, file=sys.stderr, leave=False)
 
 
-# The recogniser (scikit-learn, skops: 3-4 s to import on a slow machine) is imported by the
-# commands that recognise, not by the parser: `emrec --help` and a mistyped argument answer at once.
+# The recogniser (OpenCV, and for training scikit-learn and skops: 3-4 s to import on a slow
+# machine) is imported by the commands that use it, not by the parser: `emrec --help` and a
+# mistyped argument answer at once.
 def _recognizer(args) -> Recognizer:
     from .recognizer import Recognizer
 

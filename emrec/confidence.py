@@ -20,8 +20,6 @@ third SVM votes on an AU vector.
 from __future__ import annotations
 
 import numpy as np
-from scipy.optimize import minimize_scalar
-from scipy.special import log_softmax
 
 from .canonical import CanonicalFace
 from .emotion import fit_blocks, person_folds, single_blocks, single_parts, single_table, single_template
@@ -51,6 +49,9 @@ def fit_temperature(scores: np.ndarray, labels: np.ndarray) -> float:
     on its folds, which would drop the single stage's block weights and shape-free template
     (emotion._block_scaler, single_template); its temperature class is private. The
     minimisation is this."""
+    from scipy.optimize import minimize_scalar  # imported where a model is trained, not where one recognises
+    from scipy.special import log_softmax
+
     scores, labels = np.asarray(scores, dtype=np.float64), np.asarray(labels)
 
     def nll(log_t: float) -> float:

@@ -18,17 +18,6 @@ How sure each stage is: emrec.confidence.
 from __future__ import annotations
 
 import numpy as np
-from scipy.special import log_softmax
-from sklearn.base import clone
-from sklearn.linear_model import LogisticRegression
-from sklearn.model_selection import (
-    StratifiedGroupKFold,
-    StratifiedKFold,
-    cross_val_predict,
-)
-from sklearn.pipeline import Pipeline
-from sklearn.preprocessing import StandardScaler
-from sklearn.svm import LinearSVC
 
 from . import expression_cnn
 from .canonical import (
@@ -42,6 +31,9 @@ from .canonical import (
 )
 from .classifier import TrainedSVM
 from .parameters import PARAMETER_TYPES, ROIS, Parameters
+
+# scikit-learn is imported by the functions that train (3-4 s on a slow machine, emrec.decision):
+# recognising reads only this module's feature functions.
 
 #: The ROI SVMs whose scores the fusion stage reads, in this order.
 FUSED_SVMS = tuple(f"{roi}_{kind}" for kind in PARAMETER_TYPES for roi in ROIS)
@@ -127,7 +119,9 @@ def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndar
             raise ValueError("the expression CNN's block needs the face's expression_crop (expression_cnn.face_crop)")
         done["expression_logits"] = expression_cnn.logits(face.expression_crop)
         # fer's own file ends in the softmax; this logarithm of it agrees with the log of its output
-        # to ~2e-7.
+        # to ~2e-7. (The block of models trained before the logits; imported here for them alone.)
+        from scipy.special import log_softmax
+
         done["expression_cnn"] = log_softmax(done["expression_logits"])
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
@@ -142,9 +136,11 @@ def single_vector(face: CanonicalFace, blocks: tuple[str, ...], template: np.nda
     return np.concatenate(single_parts(face, blocks, template))
 
 
-def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]) -> StandardScaler:
+def _block_scaler(X: np.ndarray, sizes: list[int], weights: list[float]):
     """A StandardScaler that also gives each block of features its total weight: each of a block's
     features is divided by sqrt(block size) / weight, so 8,100 HOG values don't drown 136 shape values."""
+    from sklearn.preprocessing import StandardScaler
+
     scaler = StandardScaler().fit(X)
     scaler.scale_ = scaler.scale_ * np.concatenate([np.full(n, np.sqrt(n) / w) for n, w in zip(sizes, weights)])
     return scaler
@@ -164,6 +160,9 @@ def fit_blocks(parts: list[np.ndarray], blocks: tuple[str, ...], y: np.ndarray, 
     """A linear SVM on block-scaled features (one matrix per block of BLOCK_WEIGHTS, each given its
     weight), with balanced class weights (neutral is the rarest class of the taiwanese set, 6%,
     and the commonest face a robot sees) and the fixed SINGLE_C."""
+    from sklearn.pipeline import Pipeline
+    from sklearn.svm import LinearSVC
+
     X = np.hstack(parts)
     scaler = _block_scaler(X, [p.shape[1] for p in parts], [BLOCK_WEIGHTS[b] for b in blocks])
     # liblinear visits the samples in a random order: a fixed seed makes a training reproducible.
@@ -193,6 +192,9 @@ def single_template(faces: list[CanonicalFace], blocks: tuple[str, ...]) -> np.n
 def held_out_scores(svm: TrainedSVM, X: np.ndarray, y: np.ndarray, groups: np.ndarray | None, seed: int) -> np.ndarray:
     """Each row's scores by a copy of `svm` (same C and gamma) trained without the row's fold
     (person-grouped folds where the persons are known)."""
+    from sklearn.base import clone
+    from sklearn.model_selection import cross_val_predict
+
     cv, groups = person_folds(y, groups, FUSION_FOLDS, seed)
     return cross_val_predict(clone(svm.svc), X, y, groups=groups, cv=cv, method="decision_function")
 
@@ -200,6 +202,8 @@ def held_out_scores(svm: TrainedSVM, X: np.ndarray, y: np.ndarray, groups: np.nd
 def person_folds(y: np.ndarray, groups: np.ndarray | None, n_folds: int, seed: int):
     """(splitter, groups): stratified folds, at most n_folds and at least 2, person-grouped where
     the persons are known and enough (groups None otherwise)."""
+    from sklearn.model_selection import StratifiedGroupKFold, StratifiedKFold
+
     _, counts = np.unique(y, return_counts=True)
     k = max(2, min(n_folds, int(counts.min())))
     if groups is not None and len(np.unique(groups)) >= k:
@@ -209,6 +213,10 @@ def person_folds(y: np.ndarray, groups: np.ndarray | None, n_folds: int, seed: i
 
 def train_fusion(Z: np.ndarray, emotions: np.ndarray) -> TrainedSVM:
     """The fusion classifier on held-out ROI scores and wrinkle states."""
+    from sklearn.linear_model import LogisticRegression
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+
     model = Pipeline([("scale", StandardScaler()),
                       ("fuse", LogisticRegression(C=FUSION_C, class_weight="balanced", max_iter=5000))])
     model.fit(Z, emotions)

@@ -1,28 +1,35 @@
 """Model files: one versioned JSON file per model, safe to load.
 
 A user may receive a model from elsewhere, so nothing in it is pickled: the file is JSON holding
-the model's metadata and, per SVM, its scikit-learn SVC in skops format (a zip of JSON and numpy
-arrays that skops loads without running code, refusing any type not on its trusted list). A
-SHA-256 over the content catches truncated or altered files before anything is loaded.
+the model's metadata and, per SVM, its scikit-learn estimator in skops format (a zip of JSON and
+numpy arrays that skops loads without running code, refusing any type not on its trusted list)
+and, from format version 2 on, its decision function as plain arrays (emrec.decision), which is
+all that recognising reads: skops and scikit-learn are imported only where the estimator itself
+is needed (training from it, evaluating a version 1 file). A SHA-256 over the content catches
+truncated or altered files before anything is loaded.
 """
 
 from __future__ import annotations
 
 import base64
+import functools
 import hashlib
 import json
 import os
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import skops.io as sio
-
+from . import decision as decisions
 from .atomic import write_atomically
 from .classifier import TrainedSVM
 from .errors import ModelError
 
 FORMAT = "emrec-model"
-FORMAT_VERSION = 1
+#: 2: each SVM's decision function as arrays beside its skops estimator; version 1 files (skops
+#: only) are read too, their decision functions taken from the decoded estimators.
+FORMAT_VERSION = 2
+READABLE_VERSIONS = (1, 2)
 
 #: The five SVMs of a model (Tables 6.3-6.5 name them ROI1 (d), ROI1 (a), ROI2 (d), ROI2 (a), Emotion).
 SVM_NAMES = ("roi1_distances", "roi2_distances", "roi1_angles", "roi2_angles", "emotion")
@@ -41,13 +48,16 @@ class EmrecModel:
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write the model atomically: a crash leaves the old file (or none), never half a file."""
+        import skops.io as sio
+
         path = Path(path)
         body = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
             "metadata": self.metadata,
             "svms": {
-                name: {**svm.info(), "skops": base64.b64encode(sio.dumps(svm.svc)).decode("ascii")}
+                name: {**svm.info(), "skops": base64.b64encode(sio.dumps(svm.svc, compression=zipfile.ZIP_DEFLATED)).decode("ascii"),
+                       **({"decision": decisions.to_json(svm.decision)} if svm.decision is not None else {})}
                 for name, svm in self.svms.items()
             },
         }
@@ -76,9 +86,10 @@ class EmrecModel:
         if not isinstance(body, dict) or body.get("format") != FORMAT:
             raise ModelError(f"{path}: not an emrec model file")
         version = body.get("format_version")
-        if version != FORMAT_VERSION:
+        if version not in READABLE_VERSIONS:
             raise ModelError(
-                f"{path}: model file format version {version}; this emrec reads version {FORMAT_VERSION}. "
+                f"{path}: model file format version {version}; this emrec reads versions "
+                f"{', '.join(map(str, READABLE_VERSIONS))}. "
                 "Retrain the model with this emrec (emrec train DATA --out MODEL)."
             )
         stored = body.pop("sha256", None)
@@ -89,12 +100,27 @@ class EmrecModel:
             raise ModelError(f"{path}: model file lacks the SVMs {missing}")
         svms = {}
         for name, entry in body["svms"].items():
-            try:
-                svc = sio.loads(base64.b64decode(entry["skops"]))  # trusted=None: only skops's safe default types
-            except Exception as exc:  # skops raises several types for untrusted or broken content
-                raise ModelError(f"{path}: SVM {name!r} cannot be loaded safely ({exc})") from None
-            svms[name] = TrainedSVM(svc, entry["C"], entry["gamma"], entry["selection"], entry["cv_accuracy"])
+            load_svc = functools.partial(_estimator, path, name, entry["skops"])
+            if "decision" in entry:
+                try:
+                    decision = decisions.from_json(entry["decision"])
+                except (ValueError, TypeError) as exc:  # binascii.Error is a ValueError
+                    raise ModelError(f"{path}: SVM {name!r} has a damaged decision function ({exc})") from None
+                svms[name] = TrainedSVM(None, entry["C"], entry["gamma"], entry["selection"], entry["cv_accuracy"],
+                                        decision=decision, load_svc=load_svc)
+            else:  # a version 1 file, or an estimator without a decision function of its own
+                svms[name] = TrainedSVM(load_svc(), entry["C"], entry["gamma"], entry["selection"], entry["cv_accuracy"])
         return cls(svms, body.get("metadata", {}))
+
+
+def _estimator(path: Path, name: str, encoded: str):
+    """The scikit-learn estimator of SVM `name`, decoded by skops."""
+    import skops.io as sio
+
+    try:
+        return sio.loads(base64.b64decode(encoded))  # trusted=None: only skops's safe default types
+    except Exception as exc:  # skops raises several types for untrusted or broken content
+        raise ModelError(f"{path}: SVM {name!r} cannot be loaded safely ({exc})") from None
 
 
 def _digest(body: dict) -> str:

@@ -228,10 +228,12 @@ def test_bench_no_face_refuses_a_comparison_it_does_not_know():
 def test_bench_startup_times_the_commands_in_new_processes(tmp_path):
     res = _run_json(tmp_path, "bench_startup", "--repeats", "1")
     assert res["parser_imports"] == []
-    assert set(res["median_s"]) >= {"emrec --help", "import emrec.recognizer (the baseline)", "emrec recognize (the sample)"}
+    assert "sklearn" not in res["recognition_imports"] and "skops" not in res["recognition_imports"]
+    assert {"dlib", "emrec.recognizer"} <= set(res["recognition_imports"])
+    assert set(res["median_s"]) >= {"emrec --help", "emrec recognize, version 1 model (the baseline)",
+                                    "emrec recognize (the sample)"}
     assert all(s > 0 for s in res["median_s"].values())
-    # the recognition of the sample imports the recogniser and loads the models: never faster
-    assert res["ratio"]["emrec recognize (the sample)"] > 1
+    assert res["ratio"]["emrec recognize, version 1 model (the baseline)"] == 1
 
 
 @needs_london

@@ -99,6 +99,69 @@ def test_truncated_tampered_and_other_version_files_are_refused(small_model, tmp
         EmrecModel.load(tmp_path / "missing.json")
 
 
+def _rewritten(path, tmp_path, change) -> "Path":
+    """A copy of a model file with its JSON body changed by `change` and its checksum made anew."""
+    from emrec.model import _digest
+
+    body = json.loads(path.read_text())
+    body.pop("sha256")
+    change(body)
+    body["sha256"] = _digest(body)
+    out = tmp_path / "rewritten.json"
+    out.write_text(json.dumps(body))
+    return out
+
+
+def test_a_loaded_model_decodes_its_estimators_only_where_asked(small_model):
+    model, path, X = small_model
+    loaded = EmrecModel.load(path)
+    svm = loaded.svms["emotion"]
+    assert svm._svc is None and svm.decision is not None  # recognising reads the arrays alone
+    assert svm.classes == model.svms["emotion"].classes
+    np.testing.assert_array_equal(svm.svc.support_vectors_, model.svms["emotion"].svc.support_vectors_)
+    assert svm._svc is not None  # decoded by skops on first use
+
+
+def test_version_1_files_are_read_and_damaged_arrays_refused(small_model, tmp_path):
+    model, path, X = small_model
+
+    def version_1(body):
+        body["format_version"] = 1
+        for entry in body["svms"].values():
+            del entry["decision"]
+
+    old = EmrecModel.load(_rewritten(path, tmp_path, version_1))
+    for name in SVM_NAMES:
+        assert old.svms[name]._svc is not None  # read by skops, as version 1 was
+        np.testing.assert_array_equal(old.svms[name].predict(X), model.svms[name].predict(X))
+
+    def shorter(body):
+        arrays = body["svms"]["roi1_angles"]["decision"]["support_vectors"]
+        arrays["shape"] = [arrays["shape"][0] - 1, arrays["shape"][1]]
+
+    with pytest.raises(ModelError, match="roi1_angles.*damaged decision function"):
+        EmrecModel.load(_rewritten(path, tmp_path, shorter))
+
+    def foreign_dtype(body):
+        body["svms"]["emotion"]["decision"]["intercept"]["dtype"] = "|O"
+
+    with pytest.raises(ModelError, match="emotion.*damaged decision function"):
+        EmrecModel.load(_rewritten(path, tmp_path, foreign_dtype))
+
+
+def test_recognising_imports_neither_scikit_learn_nor_skops():
+    """Their imports take 3-4 s on a slow machine (docs/bench_startup.txt): recognising the sample
+    with the shipped model reads the decision functions' arrays and imports neither."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from emrec import Recognizer; from emrec.recognizer import sample_image_path; "
+            "r = Recognizer().recognize(sample_image_path()); assert r.emotion, r; "
+            "print(sorted(m for m in ('sklearn', 'skops', 'pandas') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
 def test_save_is_atomic(small_model, tmp_path, monkeypatch):
     model, path, _ = small_model
     target = tmp_path / "keep.json"
@@ -118,8 +181,9 @@ def test_save_is_atomic(small_model, tmp_path, monkeypatch):
 
 
 def test_one_vs_rest_scores_equal_scikit_learns():
-    """TrainedSVM.scores turns LibSVM's one-vs-one values into one-vs-rest ones itself (faster);
-    the values must be scikit-learn's own."""
+    """TrainedSVM.scores computes the RBF SVC's one-vs-one values from its arrays (emrec.decision)
+    and turns them into one-vs-rest ones itself; the values must be scikit-learn's own, and the
+    labels LibSVM's."""
     from sklearn.svm import SVC
 
     from emrec.classifier import TrainedSVM
@@ -127,37 +191,60 @@ def test_one_vs_rest_scores_equal_scikit_learns():
     rng = np.random.default_rng(0)
     X, y = rng.normal(size=(300, 9)), rng.integers(0, 7, 300)
     svc = SVC(C=10, gamma=0.5).fit(X, y)
-    np.testing.assert_allclose(TrainedSVM(svc, 10, 0.5, "", None).scores(X[:60]), svc.decision_function(X[:60]), atol=1e-12)
+    Q = rng.normal(size=(600, 9))  # more rows than decision.ROWS_AT_A_TIME
+    svm = TrainedSVM(svc, 10, 0.5, "", None)
+    np.testing.assert_allclose(svm.scores(Q), svc.decision_function(Q), rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(svm.predict(Q), svc.predict(Q))
     assert svc.decision_function_shape == "ovr", "the model's own SVC is left as it was"
 
 
-def test_scores_without_scikit_learns_checks_are_scikit_learns():
-    """TrainedSVM.scores calls LibSVM (and computes scaled linear pipelines) directly: the same
-    values as scikit-learn's decision_function, and its errors where the input is wrong."""
+def test_scores_without_scikit_learn_are_scikit_learns():
+    """TrainedSVM's decision function (emrec.decision): the same values as scikit-learn's
+    decision_function for the RBF SVC (one-vs-one and one-vs-rest) and the scaled linear
+    pipelines, of several classes and of two, and a ValueError where the input is wrong."""
+    import copy
+
     from sklearn.linear_model import LogisticRegression
     from sklearn.pipeline import Pipeline
     from sklearn.preprocessing import StandardScaler
     from sklearn.svm import LinearSVC
 
-    from emrec.classifier import TrainedSVM, ovo_to_ovr
+    from emrec.classifier import TrainedSVM
+    from emrec.confidence import probabilities
+    from emrec.decision import LinearDecision, RBFDecision, ovo_to_ovr
 
-    X, y, _ = _blobs(classes=(0, 6, 125, 7))
     rng = np.random.default_rng(1)
     Q = rng.normal(1.0, 1.0, size=(9, 3))
-    svm = train_svm(X, y, fixed=(62.5, 0.5))
-    ovo = svm.svc.decision_function(Q)  # ovr, as scikit-learn transforms it
-    np.testing.assert_allclose(svm.scores(Q), ovo, rtol=0, atol=1e-12)
-    np.testing.assert_array_equal(svm.predict_with_scores(Q)[0], svm.predict(Q))
-    raw = svm._ovo.decision_function(Q)
-    np.testing.assert_array_equal(svm.scores(Q), ovo_to_ovr(raw, 4))
-    with pytest.raises(ValueError):
-        svm.scores(np.array([[1.0, np.nan, 0.0]]))
-    with pytest.raises(ValueError):
-        svm.scores(np.ones((1, 4)))
-    for clf in (LogisticRegression(max_iter=1000), LinearSVC()):
-        pipe = Pipeline([("scale", StandardScaler()), ("clf", clf)]).fit(X, y)
-        t = TrainedSVM(pipe, 1.0, 0.0, "fixed", None)
-        np.testing.assert_allclose(t.scores(Q), pipe.decision_function(Q), rtol=1e-12, atol=1e-12)
-        np.testing.assert_array_equal(t.predict_with_scores(Q)[0], pipe.predict(Q))
+    for classes in ((0, 6, 125, 7), (0, 6)):
+        X, y, _ = _blobs(classes=classes)
+        svm = train_svm(X, y, fixed=(62.5, 0.5))
+        assert isinstance(svm.decision, RBFDecision)
+        raw = copy.copy(svm.svc)
+        raw.decision_function_shape = "ovo"
+        ovo = svm.decision.ovo(Q)
+        # scikit-learn flips the sign of a two-class SVC's value; LibSVM's own is > 0 for the first class
+        np.testing.assert_allclose(ovo, raw.decision_function(Q).reshape(len(Q), -1) * (-1 if len(classes) == 2 else 1),
+                                   rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(svm.scores(Q), ovo_to_ovr(ovo, len(classes)))
+        if len(classes) > 2:
+            np.testing.assert_allclose(svm.scores(Q), svm.svc.decision_function(Q), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(svm.predict(Q), svm.svc.predict(Q))
+        np.testing.assert_array_equal(svm.predict_with_scores(Q)[0], svm.svc.predict(Q))
         with pytest.raises(ValueError):
-            t.scores(np.array([[1.0, np.inf, 0.0]]))
+            svm.scores(np.array([[1.0, np.nan, 0.0]]))
+        with pytest.raises(ValueError):
+            svm.scores(np.ones((1, 4)))
+        for clf in (LogisticRegression(max_iter=1000), LinearSVC()):
+            pipe = Pipeline([("scale", StandardScaler()), ("clf", clf)]).fit(X, y)
+            t = TrainedSVM(pipe, 1.0, 0.0, "fixed", None)
+            assert isinstance(t.decision, LinearDecision)
+            expected = pipe.decision_function(Q)
+            if len(classes) == 2:  # one value, the second class's side: scores (0, value)
+                expected = np.column_stack([np.zeros(len(Q)), expected])
+            np.testing.assert_allclose(t.scores(Q), expected, rtol=1e-12, atol=1e-12)
+            np.testing.assert_array_equal(t.predict(Q), pipe.predict(Q))
+            np.testing.assert_array_equal(t.predict_with_scores(Q)[0], pipe.predict(Q))
+            if isinstance(clf, LogisticRegression):  # the scores' softmax is the regression's probability
+                np.testing.assert_allclose(probabilities(t.scores(Q), 1.0), pipe.predict_proba(Q), rtol=1e-9)
+            with pytest.raises(ValueError):
+                t.scores(np.array([[1.0, np.inf, 0.0]]))
