@@ -102,7 +102,7 @@ def main() -> int:
     base = median[BASELINE]
     print(f"\n== start-up, new process, median of {args.repeats} (s; ratio to the baseline) ==")
     for what, s in median.items():
-        print(f"  {what:42s}{s:8.2f}{s / base:8.2f}")
+        print(f"  {what:50s}{s:8.2f}{s / base:8.2f}")
     heavy = heavy_imports("import emrec.cli; emrec.cli.build_parser()")
     recognising = heavy_imports("from emrec import Recognizer; from emrec.recognizer import sample_image_path; "
                                 "Recognizer().recognize(sample_image_path())")
