@@ -8,7 +8,8 @@ line imports nothing of them to parse (emrec/cli.py; `import emrec` names its cl
 emrec/__init__.py), and recognising reads the model file's decision functions as arrays
 (emrec.decision, format version 2): only training, and a version 1 model file, import them.
 
-Measured, median of --repeats runs each (seconds, and the ratio to the baseline):
+Measured, median of --repeats runs each (seconds, and the ratio to the baseline), and the largest
+peak resident memory of the runs (MB):
   - `emrec --version`, `emrec --help`, `emrec recognize --help`;
   - `emrec recognize --min-face 2 x.jpg` (an argument error);
   - `import emrec`, `import emrec.facs` and `import emrec.recognizer`;
@@ -22,15 +23,16 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
 import tempfile
+import textwrap
 import time
 from pathlib import Path
 
 from emrec.atomic import write_text_atomically
-from emrec.recognizer import default_model_path
 
 REPO = Path(__file__).resolve().parents[1]
 HEAVY = ("sklearn", "skops", "scipy", "pandas", "dlib", "emrec.recognizer")
@@ -39,18 +41,26 @@ PYTHON = [sys.executable, "-c"]
 BASELINE = "emrec recognize, version 1 model (the baseline)"
 
 
-def version_1_copy(model: Path, folder: Path) -> Path:
-    """The model file as format version 1 wrote it: without the decision functions' arrays."""
-    from emrec.model import _digest
-
-    body = json.loads(model.read_text(encoding="utf-8"))
-    body.pop("sha256")
-    body["format_version"] = 1
-    for entry in body["svms"].values():
-        entry.pop("decision", None)
-    body["sha256"] = _digest(body)
+def version_1_copy(folder: Path) -> Path:
+    """The shipped model file as format version 1 wrote it (without the decision functions'
+    arrays), written by a child process: this one imports nothing of emrec's, since a child's
+    peak memory counts the parent's pages until the child's exec."""
     out = folder / "model_version_1.json"
-    out.write_text(json.dumps(body), encoding="utf-8")
+    code = textwrap.dedent("""
+        import json, sys
+        from emrec.model import _digest
+        from emrec.recognizer import default_model_path
+
+        body = json.loads(default_model_path().read_text(encoding="utf-8"))
+        body.pop("sha256")
+        body["format_version"] = 1
+        for entry in body["svms"].values():
+            entry.pop("decision", None)
+        body["sha256"] = _digest(body)
+        with open(sys.argv[1], "w", encoding="utf-8") as f:
+            json.dump(body, f)
+    """)
+    subprocess.run([*PYTHON, code, str(out)], cwd=REPO, check=True, timeout=300)
     return out
 
 
@@ -69,13 +79,23 @@ def runs(old_model: Path) -> dict[str, tuple[list[str], int]]:
     }
 
 
-def seconds(argv: list[str], status: int) -> float:
-    t = time.perf_counter()
-    done = subprocess.run(argv, cwd=REPO, capture_output=True, text=True, timeout=300)
-    took = time.perf_counter() - t
-    if done.returncode != status:
-        raise SystemExit(f"{' '.join(argv[1:])}: exit status {done.returncode}, expected {status}\n{done.stderr}")
-    return took
+def seconds_and_peak(argv: list[str], status: int) -> tuple[float, float]:
+    """The command's wall time (s) and its process's peak resident memory (MB, os.wait4's rusage)."""
+    with tempfile.TemporaryFile() as err:
+        t = time.perf_counter()
+        child = subprocess.Popen(argv, cwd=REPO, stdout=subprocess.DEVNULL, stderr=err)
+        try:
+            _, code, usage = os.wait4(child.pid, 0)
+        except BaseException:
+            child.kill()
+            raise
+        took = time.perf_counter() - t
+        child.returncode = os.waitstatus_to_exitcode(code)
+        if child.returncode != status:
+            err.seek(0)
+            raise SystemExit(f"{' '.join(argv[1:])}: exit status {child.returncode}, expected {status}\n"
+                             f"{err.read().decode(errors='replace')}")
+    return took, usage.ru_maxrss / 1024  # Linux: kilobytes
 
 
 def heavy_imports(code: str) -> list[str]:
@@ -93,16 +113,20 @@ def main() -> int:
         ap.error("--repeats must be 1 or more")
     print(f"command: {' '.join([Path(sys.executable).name, *sys.argv])}")
     folder = tempfile.TemporaryDirectory(prefix="emrec-startup-")
-    todo = runs(version_1_copy(default_model_path(None), Path(folder.name)))
+    todo = runs(version_1_copy(Path(folder.name)))
     times: dict[str, list[float]] = {what: [] for what in todo}
+    peaks: dict[str, list[float]] = {what: [] for what in todo}
     for _ in range(args.repeats):
         for what, (argv, status) in todo.items():
-            times[what].append(seconds(argv, status))
+            took, peak = seconds_and_peak(argv, status)
+            times[what].append(took)
+            peaks[what].append(peak)
     median = {what: statistics.median(t) for what, t in times.items()}
+    peak_mb = {what: max(p) for what, p in peaks.items()}
     base = median[BASELINE]
-    print(f"\n== start-up, new process, median of {args.repeats} (s; ratio to the baseline) ==")
+    print(f"\n== start-up, new process, median of {args.repeats} (s; ratio to the baseline; peak resident memory, MB) ==")
     for what, s in median.items():
-        print(f"  {what:50s}{s:8.2f}{s / base:8.2f}")
+        print(f"  {what:50s}{s:8.2f}{s / base:8.2f}{peak_mb[what]:8.0f}")
     heavy = heavy_imports("import emrec.cli; emrec.cli.build_parser()")
     recognising = heavy_imports("from emrec import Recognizer; from emrec.recognizer import sample_image_path; "
                                 "Recognizer().recognize(sample_image_path())")
@@ -110,7 +134,7 @@ def main() -> int:
     print(f"modules the parser imports of {', '.join(HEAVY)}: {', '.join(heavy) or 'none'}")
     print(f"modules recognising the sample imports of them: {', '.join(recognising) or 'none'}")
     if args.json:
-        write_text_atomically(args.json, json.dumps({"median_s": median, "ratio": {w: s / base for w, s in median.items()},
+        write_text_atomically(args.json, json.dumps({"median_s": median, "ratio": {w: s / base for w, s in median.items()}, "peak_mb": peak_mb,
                                                      "parser_imports": heavy, "recognition_imports": recognising}, indent=1))
     return 0
 

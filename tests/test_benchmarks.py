@@ -234,6 +234,8 @@ def test_bench_startup_times_the_commands_in_new_processes(tmp_path):
                                     "emrec recognize (the sample)"}
     assert all(s > 0 for s in res["median_s"].values())
     assert res["ratio"]["emrec recognize, version 1 model (the baseline)"] == 1
+    # a process holding dlib's 68-point model (~100 MB on disk) and OpenCV: more than a parser's
+    assert res["peak_mb"]["emrec recognize (the sample)"] > res["peak_mb"]["emrec --help"] + 50
 
 
 @needs_london
