@@ -14,11 +14,13 @@ also place the wrinkle zones' jets and the shape-free face (the end of this modu
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import cv2
 import numpy as np
 
+from . import jsonarrays
 from .acquisition import area_shrink
 from .points import POINT_IDS
 
@@ -234,7 +236,7 @@ def wrinkle_zone_points(points: np.ndarray) -> np.ndarray:
 # --- The shape-free face (68-point faces) -----------------------------------------------------
 
 #: The canonical square's border points, which the shape-free warp keeps in place.
-_BORDER = np.array([[0, 0], [0.5, 0], [1, 0], [0, 0.5], [1, 0.5], [0, 1], [0.5, 1], [1, 1]]) * (CANONICAL_SIZE - 1)
+SHAPE_FREE_BORDER = np.array([[0, 0], [0.5, 0], [1, 0], [0, 0.5], [1, 0.5], [0, 1], [0.5, 1], [1, 1]]) * (CANONICAL_SIZE - 1)
 _warps: dict = {}
 
 
@@ -245,17 +247,65 @@ def shape_template(faces: list[CanonicalFace]) -> np.ndarray:
     return np.median(np.stack([f.points for f in faces] + [f.mirrored().points for f in faces]), axis=0)
 
 
-def _template_warp(template: np.ndarray):
-    """The shape-free warp of a template as a sparse (pixels, points + border) matrix W: pixel p of
-    the shape-free face comes from W[p] @ (the face's points and the border), the barycentric
-    coordinates of p in its Delaunay triangle of the template. Computed once per template; a
-    sparse product costs ~0.1 ms where gathering each pixel's triangle cost ~0.8 ms."""
+@dataclass(frozen=True, eq=False)
+class TemplateWarp:
+    """The shape-free warp of a template: pixel p of the shape-free face comes from
+    sum over k of weights[p, k] * node[indices[p, k]], the nodes being the face's points and the
+    border, and the weights p's barycentric coordinates in its Delaunay triangle of the template
+    (each pixel's three nodes in ascending order)."""
+
+    indices: np.ndarray  # (pixels, 3) int32
+    weights: np.ndarray  # (pixels, 3) float32, the precision of cv2.remap's maps
+
+    def positions(self, nodes: np.ndarray) -> np.ndarray:
+        """(pixels, 2) float32: where each pixel comes from. Summed from zero term by term in
+        float32, in ascending node order, as scipy's sparse product summed it (the warp was a CSR
+        matrix until the twenty-sixth session): the same bits, without importing SciPy (~0.45 s)."""
+        x = np.asarray(nodes, np.float32)
+        out = np.empty((2, len(self.indices)), np.float32)
+        term = np.empty(len(self.indices), np.float32)
+        for c in range(2):
+            coordinate = np.ascontiguousarray(x[:, c])
+            np.multiply(self._weights[0], np.take(coordinate, self._indices[0]), out=out[c])
+            out[c] += 0.0  # 0 + a: a, but +0 where a is -0, as the sum from zero gives
+            for k in (1, 2):
+                np.multiply(self._weights[k], np.take(coordinate, self._indices[k]), out=term)
+                out[c] += term
+        return out.T
+
+    @functools.cached_property
+    def _indices(self) -> np.ndarray:
+        return np.ascontiguousarray(self.indices.T)
+
+    @functools.cached_property
+    def _weights(self) -> np.ndarray:
+        return np.ascontiguousarray(self.weights.T)
+
+    def to_json(self) -> dict:
+        return {"indices": jsonarrays.to_json(self.indices), "weights": jsonarrays.to_json(self.weights)}
+
+    @classmethod
+    def from_json(cls, entry: dict, n_nodes: int) -> "TemplateWarp":
+        """The warp of a model's metadata; ValueError where it isn't one of a template of n_nodes - 8 points."""
+        indices, weights = (jsonarrays.from_json(entry.get(k), k) for k in ("indices", "weights"))
+        shape = (CANONICAL_SIZE * CANONICAL_SIZE, 3)
+        if (indices is None or weights is None or indices.shape != shape or weights.shape != shape
+                or indices.dtype != np.int32 or weights.dtype != np.float32
+                or indices.min() < 0 or indices.max() >= n_nodes):
+            raise ValueError(f"not the warp of a {CANONICAL_SIZE} px face from {n_nodes} nodes")
+        return cls(indices, weights)
+
+
+def template_warp(template: np.ndarray) -> TemplateWarp:
+    """The shape-free warp of a template, computed once per template (SciPy's Delaunay
+    triangulation; a model keeps its template's warp, remember_warp, so that recognising with it
+    needn't import SciPy). A vectorised product costs ~0.1 ms where gathering each pixel's
+    triangle cost ~0.8 ms."""
     key = np.asarray(template, np.float64).tobytes()
     if key not in _warps:
-        from scipy.sparse import csr_matrix
         from scipy.spatial import Delaunay
 
-        nodes = np.vstack([template, _BORDER])
+        nodes = np.vstack([template, SHAPE_FREE_BORDER])
         tri = Delaunay(nodes)
         grid = np.stack(np.meshgrid(np.arange(CANONICAL_SIZE), np.arange(CANONICAL_SIZE)), -1).reshape(-1, 2).astype(np.float64)
         simplex = tri.find_simplex(grid)
@@ -264,21 +314,26 @@ def _template_warp(template: np.ndarray):
             raise ValueError("the shape-free face's triangles don't cover the canonical square")
         affine = tri.transform[simplex]
         b = np.einsum("nij,nj->ni", affine[:, :2], grid - affine[:, 2])
-        weights = np.c_[b, 1.0 - b.sum(axis=1)]
-        rows = np.repeat(np.arange(len(grid)), 3)
-        # float32, the precision of cv2.remap's maps, so the product needs no conversion.
-        _warps[key] = csr_matrix((weights.ravel().astype(np.float32), (rows, tri.simplices[simplex].ravel())),
-                                 shape=(len(grid), len(nodes)))
-        if len(_warps) > 4:
-            _warps.pop(next(iter(_warps)))
+        weights = np.c_[b, 1.0 - b.sum(axis=1)].astype(np.float32)
+        indices = tri.simplices[simplex]
+        order = np.argsort(indices, axis=1)
+        remember_warp(template, TemplateWarp(np.take_along_axis(indices, order, 1).astype(np.int32),
+                                             np.take_along_axis(weights, order, 1)))
     return _warps[key]
+
+
+def remember_warp(template: np.ndarray, warp: TemplateWarp) -> None:
+    """Keep a template's warp (template_warp's cache of the last four templates)."""
+    _warps[np.asarray(template, np.float64).tobytes()] = warp
+    if len(_warps) > 4:
+        _warps.pop(next(iter(_warps)))
 
 
 def shape_free_face(face: CanonicalFace, template: np.ndarray) -> CanonicalFace:
     """The face warped piecewise-affinely so that its points sit on the template's: the texture
     with the expression's shape taken out (the "canonical appearance" of Lucey et al. 2010), so
     that what HOG reads in it is what the shape doesn't tell (teeth, furrows, bulges)."""
-    xy = _template_warp(template) @ np.vstack([face.points, _BORDER]).astype(np.float32)
+    xy = template_warp(template).positions(np.vstack([face.points, SHAPE_FREE_BORDER]))
     xy = xy.reshape(CANONICAL_SIZE, CANONICAL_SIZE, 2)
     image = cv2.remap(face.image, xy, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     return CanonicalFace(image, np.array(template, np.float64), face.transform)

@@ -19,12 +19,13 @@ compare them); the answers are the same.
 
 from __future__ import annotations
 
-import base64
 import functools
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from . import jsonarrays
 
 #: Rows of X whose kernel values against every support vector are computed at a time (256 rows x
 #: ~1,000 support vectors x 9 values: ~18 MB).
@@ -175,29 +176,9 @@ def of_estimator(estimator: Any) -> Decision | None:
     return None
 
 
-# The file form: JSON with each array as its dtype, shape and bytes (base64), nothing that runs.
-_DTYPES = {"<f8": np.float64, "<i8": np.int64}
+# The file form: JSON of the arrays (emrec.jsonarrays) and the classes, nothing that runs.
 _RBF_ARRAYS = ("support_vectors", "n_support", "dual_coef", "intercept")
 _LINEAR_ARRAYS = ("mean", "scale", "coef", "intercept")
-
-
-def _array_to_json(a: np.ndarray | None) -> dict | None:
-    if a is None:
-        return None
-    a = np.ascontiguousarray(a, dtype=np.int64 if np.issubdtype(a.dtype, np.integer) else np.float64)
-    return {"dtype": a.dtype.str, "shape": list(a.shape), "base64": base64.b64encode(a.tobytes()).decode("ascii")}
-
-
-def _array_from_json(entry: Any, name: str) -> np.ndarray | None:
-    if entry is None:
-        return None
-    if not isinstance(entry, dict) or entry.get("dtype") not in _DTYPES or not isinstance(entry.get("shape"), list):
-        raise ValueError(f"{name}: not an array entry")
-    data = base64.b64decode(entry.get("base64", ""), validate=True)
-    dtype, shape = np.dtype(_DTYPES[entry["dtype"]]), tuple(int(n) for n in entry["shape"])
-    if any(n < 0 for n in shape) or int(np.prod(shape)) * dtype.itemsize != len(data):
-        raise ValueError(f"{name}: {len(data)} bytes for shape {shape}")
-    return np.frombuffer(data, dtype=dtype).reshape(shape).copy()
 
 
 def to_json(decision: Decision) -> dict:
@@ -205,8 +186,8 @@ def to_json(decision: Decision) -> dict:
     classes = [c if isinstance(c, str) else int(c) for c in decision.classes.tolist()]
     if isinstance(decision, RBFDecision):
         return {"kind": "rbf", "classes": classes, "gamma": decision.gamma,
-                **{k: _array_to_json(getattr(decision, k)) for k in _RBF_ARRAYS}}
-    return {"kind": "linear", "classes": classes, **{k: _array_to_json(getattr(decision, k)) for k in _LINEAR_ARRAYS}}
+                **{k: jsonarrays.to_json(getattr(decision, k)) for k in _RBF_ARRAYS}}
+    return {"kind": "linear", "classes": classes, **{k: jsonarrays.to_json(getattr(decision, k)) for k in _LINEAR_ARRAYS}}
 
 
 def from_json(entry: Any) -> Decision:
@@ -219,14 +200,14 @@ def from_json(entry: Any) -> Decision:
     classes = np.array(classes)
     n = len(classes)
     if entry["kind"] == "rbf":
-        sv, n_support, dual, intercept = (_array_from_json(entry.get(k), k) for k in _RBF_ARRAYS)
+        sv, n_support, dual, intercept = (jsonarrays.from_json(entry.get(k), k) for k in _RBF_ARRAYS)
         gamma = entry.get("gamma")
         if (any(a is None for a in (sv, n_support, dual, intercept)) or not isinstance(gamma, (int, float))
                 or sv.ndim != 2 or n_support.shape != (n,) or int(n_support.sum()) != len(sv) or (n_support < 0).any()
                 or dual.shape != (n - 1, len(sv)) or intercept.shape != (n * (n - 1) // 2,)):
             raise ValueError("its support vectors, coefficients and intercepts don't fit together")
         return RBFDecision(classes, sv.astype(np.float64), n_support, dual, intercept, float(gamma))
-    mean, scale, coef, intercept = (_array_from_json(entry.get(k), k) for k in _LINEAR_ARRAYS)
+    mean, scale, coef, intercept = (jsonarrays.from_json(entry.get(k), k) for k in _LINEAR_ARRAYS)
     rows = 1 if n == 2 else n
     if (coef is None or intercept is None or coef.shape[0] != rows or coef.ndim != 2 or intercept.shape != (rows,)
             or any(a is not None and a.shape != (coef.shape[1],) for a in (mean, scale))):

@@ -118,11 +118,12 @@ def single_parts(face: CanonicalFace, blocks: tuple[str, ...], template: np.ndar
         if face.expression_crop is None:
             raise ValueError("the expression CNN's block needs the face's expression_crop (expression_cnn.face_crop)")
         done["expression_logits"] = expression_cnn.logits(face.expression_crop)
-        # fer's own file ends in the softmax; this logarithm of it agrees with the log of its output
-        # to ~2e-7. (The block of models trained before the logits; imported here for them alone.)
-        from scipy.special import log_softmax
+        if "expression_cnn" in blocks:  # the block of models trained before the logits
+            from scipy.special import log_softmax
 
-        done["expression_cnn"] = log_softmax(done["expression_logits"])
+            # fer's own file ends in the softmax; this logarithm of it agrees with the log of its
+            # output to ~2e-7.
+            done["expression_cnn"] = log_softmax(done["expression_logits"])
     if "shape" in blocks:
         done["shape"] = shape_vector(face)
     if "hog" in blocks:

@@ -29,7 +29,7 @@ from .evaluation import FAILED, Calibration, Evaluation, calibration, evaluate
 from .imageio import ImageInput, load
 from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
-from .canonical import canonical_face
+from .canonical import SHAPE_FREE_BORDER, TemplateWarp, canonical_face, remember_warp, template_warp
 from . import confidence as stage_confidence
 from . import emotion as emotion_stages
 from . import regional
@@ -657,6 +657,13 @@ class Recognizer:
         template = md.get("single_template")
         self._single_input = (tuple(md.get("single_features") or emotion_stages.SINGLE_BLOCKS_BEFORE_GABOR),
                               None if template is None else np.asarray(template, np.float64))
+        if template is not None and md.get("single_template_warp") is not None:
+            # The template's shape-free warp as trained (without it, SciPy computes it at the first face).
+            try:
+                warp = TemplateWarp.from_json(md["single_template_warp"], len(template) + len(SHAPE_FREE_BORDER))
+            except (ValueError, TypeError, AttributeError) as exc:
+                raise ModelError(f"the model's shape-free warp is damaged ({exc})") from None
+            remember_warp(self._single_input[1], warp)
         # Whether its faces need the expression CNN's crop (models before the CNN don't).
         self._reads_cnn = model is None or bool(set(expression_cnn.BLOCKS) & set(self._single_input[0]))
         # The regional AU stage's columns of the single stage's features, by the regions the model
@@ -982,6 +989,7 @@ class Recognizer:
             "emotion_stage": emotion_stage,
             "single_features": None if single_blocks is None else list(single_blocks),
             "single_template": None if template is None else template.tolist(),
+            "single_template_warp": None if template is None else template_warp(template).to_json(),
             "regional_regions": regions,
             "confidence": confidences,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),

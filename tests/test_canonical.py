@@ -166,3 +166,38 @@ def test_shape_free_face_puts_the_points_on_the_template(landmarks):
         warped = shape_free_face(CanonicalFace(dotted, face.points, face.transform), template).image
         ys, xs = np.nonzero(warped > 128)
         assert np.hypot(xs.mean() - template[k][0], ys.mean() - template[k][1]) < 1.5, k
+
+
+def test_the_shape_free_warp_is_the_sparse_products_bits_and_a_model_keeps_it(landmarks):
+    """TemplateWarp.positions sums as scipy's CSR product did (the warp until the twenty-sixth
+    session), bit for bit; a model file's warp is the one template_warp computes."""
+    from scipy.sparse import csr_matrix
+
+    from emrec.canonical import SHAPE_FREE_BORDER, TemplateWarp, template_warp
+    from emrec.model import EmrecModel
+    from emrec.recognizer import default_model_path
+
+    face, _ = _canonical(landmarks, FIXTURES / "london_002_happy.jpg")
+    template = shape_template([face])
+    warp = template_warp(template)
+    n_nodes = len(template) + len(SHAPE_FREE_BORDER)
+    pixels = CANONICAL_SIZE * CANONICAL_SIZE
+    rows = np.repeat(np.arange(pixels), 3)
+    sparse = csr_matrix((warp.weights.ravel(), (rows, warp.indices.ravel())), shape=(pixels, n_nodes))
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        nodes = np.vstack([template + rng.normal(0, 3, template.shape), SHAPE_FREE_BORDER])
+        expected = sparse @ nodes.astype(np.float32)
+        np.testing.assert_array_equal(warp.positions(nodes).view(np.uint32), expected.view(np.uint32))
+    # Each pixel's weights are barycentric: they sum to one and place the template's pixel on itself.
+    np.testing.assert_allclose(warp.weights.sum(axis=1), 1.0, atol=1e-5)
+    grid = np.stack(np.meshgrid(np.arange(CANONICAL_SIZE), np.arange(CANONICAL_SIZE)), -1).reshape(-1, 2)
+    np.testing.assert_allclose(warp.positions(np.vstack([template, SHAPE_FREE_BORDER])), grid, atol=1e-3)
+    # The shipped model keeps its template's warp, and a damaged one is refused.
+    md = EmrecModel.load(default_model_path("landmarks")).metadata
+    kept = TemplateWarp.from_json(md["single_template_warp"], n_nodes)
+    fresh = template_warp(np.asarray(md["single_template"], np.float64))
+    np.testing.assert_array_equal(kept.indices, fresh.indices)
+    np.testing.assert_array_equal(kept.weights, fresh.weights)
+    with pytest.raises(ValueError, match="not the warp"):
+        TemplateWarp.from_json(md["single_template_warp"], n_nodes - 1)

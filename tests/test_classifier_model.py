@@ -151,13 +151,14 @@ def test_version_1_files_are_read_and_damaged_arrays_refused(small_model, tmp_pa
 
 def test_recognising_imports_neither_scikit_learn_nor_skops():
     """Their imports take 3-4 s on a slow machine (docs/bench_startup.txt): recognising the sample
-    with the shipped model reads the decision functions' arrays and imports neither."""
+    with the shipped model reads the decision functions' arrays and the shape-free warp and
+    imports neither, nor SciPy."""
     import subprocess
     import sys
 
     code = ("import sys; from emrec import Recognizer; from emrec.recognizer import sample_image_path; "
             "r = Recognizer().recognize(sample_image_path()); assert r.emotion, r; "
-            "print(sorted(m for m in ('sklearn', 'skops', 'pandas') if m in sys.modules))")
+            "print(sorted(m for m in ('sklearn', 'skops', 'pandas', 'scipy') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
 
