@@ -91,8 +91,10 @@ class TrainedSVM:
         return self.svc.decision_function(np.atleast_2d(X)).reshape(len(np.atleast_2d(X)), -1)
 
     def info(self) -> dict:
-        sv = (len(self.decision.support_vectors) if isinstance(self.decision, decisions.RBFDecision)
-              else int(self.svc.support_vectors_.shape[0]) if hasattr(self.svc, "support_vectors_") else None)
+        if self.decision is not None:  # without decoding the estimator
+            sv = len(self.decision.support_vectors) if isinstance(self.decision, decisions.RBFDecision) else None
+        else:
+            sv = int(self.svc.support_vectors_.shape[0]) if hasattr(self.svc, "support_vectors_") else None
         return {"C": self.C, "gamma": self.gamma, "selection": self.selection, "cv_accuracy": self.cv_accuracy,
                 "classes": [c if isinstance(c, str) else int(c) for c in self.classes], "support_vectors": sv}
 

@@ -3,9 +3,10 @@
 A user may receive a model from elsewhere, so nothing in it is pickled: the file is JSON holding
 the model's metadata and, per SVM, its scikit-learn estimator in skops format (a zip of JSON and
 numpy arrays that skops loads without running code, refusing any type not on its trusted list)
-and, from format version 2 on, its decision function as plain arrays (emrec.decision), which is
-all that recognising reads: skops and scikit-learn are imported only where the estimator itself
-is needed (training from it, evaluating a version 1 file). A SHA-256 over the content catches
+and, from format version 2 on, its decision function as typed arrays (emrec.decision,
+emrec.jsonarrays), which is all that recognising reads (with the metadata, where the single stage
+reads a shape-free face, its template's warp: canonical.TemplateWarp): skops and scikit-learn are
+imported only where the estimator itself is needed (training from it, a version 1 file). A SHA-256 over the content catches
 truncated or altered files before anything is loaded.
 """
 
