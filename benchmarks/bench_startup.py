@@ -43,7 +43,7 @@ BASELINE = "emrec recognize, version 1 model (the baseline)"
 
 def version_1_copy(folder: Path) -> Path:
     """The shipped model file as format version 1 wrote it (without the decision functions'
-    arrays), written by a child process: this one imports nothing of emrec's, since a child's
+    arrays and the shape-free warp), written by a child process: this one imports nothing of emrec's, since a child's
     peak memory counts the parent's pages until the child's exec."""
     out = folder / "model_version_1.json"
     code = textwrap.dedent("""
@@ -54,6 +54,7 @@ def version_1_copy(folder: Path) -> Path:
         body = json.loads(default_model_path().read_text(encoding="utf-8"))
         body.pop("sha256")
         body["format_version"] = 1
+        body["metadata"].pop("single_template_warp", None)
         for entry in body["svms"].values():
             entry.pop("decision", None)
         body["sha256"] = _digest(body)
