@@ -21,6 +21,8 @@ import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from . import decision as decisions
 from .atomic import write_atomically
 from .classifier import TrainedSVM
@@ -52,10 +54,17 @@ class EmrecModel:
         import skops.io as sio
 
         path = Path(path)
+        metadata = dict(self.metadata)
+        if metadata.get("single_template") is not None and metadata.get("single_template_warp") is None:
+            # What recognising reads of the shape-free face, so that it needn't triangulate
+            # (SciPy); a version 1 model saved again gets it too.
+            from .canonical import template_warp
+
+            metadata["single_template_warp"] = template_warp(np.asarray(metadata["single_template"], np.float64)).to_json()
         body = {
             "format": FORMAT,
             "format_version": FORMAT_VERSION,
-            "metadata": self.metadata,
+            "metadata": metadata,
             "svms": {
                 name: {**svm.info(), "skops": base64.b64encode(sio.dumps(svm.svc, compression=zipfile.ZIP_DEFLATED)).decode("ascii"),
                        **({"decision": decisions.to_json(svm.decision)} if svm.decision is not None else {})}

@@ -29,7 +29,7 @@ from .evaluation import FAILED, Calibration, Evaluation, calibration, evaluate
 from .imageio import ImageInput, load
 from .landmarks import detect_landmarks, landmark_points, landmark_points_from
 from .model import EmrecModel
-from .canonical import SHAPE_FREE_BORDER, TemplateWarp, canonical_face, remember_warp, template_warp
+from .canonical import SHAPE_FREE_BORDER, TemplateWarp, canonical_face, remember_warp
 from . import confidence as stage_confidence
 from . import emotion as emotion_stages
 from . import regional
@@ -989,7 +989,6 @@ class Recognizer:
             "emotion_stage": emotion_stage,
             "single_features": None if single_blocks is None else list(single_blocks),
             "single_template": None if template is None else template.tolist(),
-            "single_template_warp": None if template is None else template_warp(template).to_json(),
             "regional_regions": regions,
             "confidence": confidences,
             "trained_on": {"root": dataset.root, "source": dataset.source, "n_images": len(rows),

@@ -149,6 +149,34 @@ def test_version_1_files_are_read_and_damaged_arrays_refused(small_model, tmp_pa
         EmrecModel.load(_rewritten(path, tmp_path, foreign_dtype))
 
 
+def test_a_version_1_model_saved_again_is_a_whole_version_2_model(tmp_path):
+    """The shipped model as version 1 wrote it (skops alone, no shape-free warp), read and saved
+    again: the arrays recognising reads are all there, and its answers the same."""
+    from emrec import Recognizer
+    from emrec.canonical import TemplateWarp, template_warp
+    from emrec.recognizer import default_model_path, sample_image_path
+
+    shipped = default_model_path("landmarks")
+
+    def version_1(body):
+        body["format_version"] = 1
+        body["metadata"].pop("single_template_warp")
+        for entry in body["svms"].values():
+            del entry["decision"]
+
+    old = EmrecModel.load(_rewritten(shipped, tmp_path, version_1))
+    assert "single_template_warp" not in old.metadata
+    again = tmp_path / "again.json"
+    old.save(again)
+    body = json.loads(again.read_text())
+    assert body["format_version"] == FORMAT_VERSION and all("decision" in e for e in body["svms"].values())
+    md = body["metadata"]
+    warp = TemplateWarp.from_json(md["single_template_warp"], len(md["single_template"]) + 8)
+    np.testing.assert_array_equal(warp.weights, template_warp(np.asarray(md["single_template"])).weights)
+    a, b = Recognizer(shipped).recognize(sample_image_path()), Recognizer(again).recognize(sample_image_path())
+    assert a.to_dict()["emotions"] == b.to_dict()["emotions"] and a.to_dict()["scores"] == b.to_dict()["scores"]
+
+
 def test_recognising_imports_neither_scikit_learn_nor_skops():
     """Their imports take 3-4 s on a slow machine (docs/bench_startup.txt): recognising the sample
     with the shipped model reads the decision functions' arrays and the shape-free warp and
