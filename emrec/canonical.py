@@ -299,8 +299,8 @@ class TemplateWarp:
 def template_warp(template: np.ndarray) -> TemplateWarp:
     """The shape-free warp of a template, computed once per template (SciPy's Delaunay
     triangulation; a model keeps its template's warp, remember_warp, so that recognising with it
-    needn't import SciPy). A vectorised product costs ~0.1 ms where gathering each pixel's
-    triangle cost ~0.8 ms."""
+    needn't import SciPy). Its positions cost ~0.1-0.2 ms a face, as the sparse product did, where
+    gathering each pixel's triangle cost ~0.8 ms."""
     key = np.asarray(template, np.float64).tobytes()
     if key not in _warps:
         from scipy.spatial import Delaunay
