@@ -177,6 +177,17 @@ def test_a_version_1_model_saved_again_is_a_whole_version_2_model(tmp_path):
     assert a.to_dict()["emotions"] == b.to_dict()["emotions"] and a.to_dict()["scores"] == b.to_dict()["scores"]
 
 
+def test_a_damaged_shape_free_warp_is_a_model_error(tmp_path):
+    from emrec import Recognizer
+    from emrec.recognizer import default_model_path
+
+    def damaged(body):
+        body["metadata"]["single_template_warp"]["indices"]["shape"] = [10, 3]
+
+    with pytest.raises(ModelError, match="shape-free warp is damaged"):
+        Recognizer(_rewritten(default_model_path("landmarks"), tmp_path, damaged))
+
+
 def test_recognising_imports_neither_scikit_learn_nor_skops():
     """Their imports take 3-4 s on a slow machine (docs/bench_startup.txt): recognising the sample
     with the shipped model reads the decision functions' arrays and the shape-free warp and
