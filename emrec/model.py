@@ -16,6 +16,7 @@ import base64
 import functools
 import hashlib
 import json
+import logging
 import os
 import zipfile
 from dataclasses import dataclass, field
@@ -27,6 +28,8 @@ from . import decision as decisions
 from .atomic import write_atomically
 from .classifier import TrainedSVM
 from .errors import ModelError
+
+log = logging.getLogger(__name__)
 
 FORMAT = "emrec-model"
 #: 2: each SVM's decision function as arrays beside its skops estimator; version 1 files (skops
@@ -108,6 +111,9 @@ class EmrecModel:
         missing = [n for n in SVM_NAMES if n not in body.get("svms", {})]
         if missing:
             raise ModelError(f"{path}: model file lacks the SVMs {missing}")
+        if version == 1:
+            log.info("%s: a version 1 model file, whose SVMs skops decodes (seconds of imports); "
+                     "EmrecModel.load(path).save(new_path) rewrites it as version %d", path, FORMAT_VERSION)
         svms = {}
         for name, entry in body["svms"].items():
             load_svc = functools.partial(_estimator, path, name, entry["skops"])
