@@ -5,8 +5,9 @@
 scikit-learn and skops (which imports every scikit-learn estimator to know which types it may
 load), and through them SciPy and pandas, take 3-4 s to import on a slow machine. The command
 line imports nothing of them to parse (emrec/cli.py; `import emrec` names its classes lazily,
-emrec/__init__.py), and recognising reads the model file's decision functions as arrays
-(emrec.decision, format version 2): only training, and a version 1 model file, import them.
+emrec/__init__.py), and recognising reads the model file's decision functions and shape-free
+warp as arrays (emrec.decision, format version 2): only training, and a version 1 model file,
+import them.
 
 Measured, median of --repeats runs each (seconds, and the ratio to the baseline), and the largest
 peak resident memory of the runs (MB):
@@ -28,7 +29,6 @@ import statistics
 import subprocess
 import sys
 import tempfile
-import textwrap
 import time
 from pathlib import Path
 
@@ -42,25 +42,12 @@ BASELINE = "emrec recognize, version 1 model (the baseline)"
 
 
 def version_1_copy(folder: Path) -> Path:
-    """The shipped model file as format version 1 wrote it (without the decision functions'
-    arrays and the shape-free warp), written by a child process: this one imports nothing of emrec's, since a child's
-    peak memory counts the parent's pages until the child's exec."""
+    """The shipped model file as format version 1 wrote it (the estimators alone: no decision
+    functions' arrays, no shape-free warp), written by a child process: this one imports no
+    recogniser, since a child's peak memory counts the parent's pages until the child's exec."""
     out = folder / "model_version_1.json"
-    code = textwrap.dedent("""
-        import json, sys
-        from emrec.model import _digest
-        from emrec.recognizer import default_model_path
-
-        body = json.loads(default_model_path().read_text(encoding="utf-8"))
-        body.pop("sha256")
-        body["format_version"] = 1
-        body["metadata"].pop("single_template_warp", None)
-        for entry in body["svms"].values():
-            entry.pop("decision", None)
-        body["sha256"] = _digest(body)
-        with open(sys.argv[1], "w", encoding="utf-8") as f:
-            json.dump(body, f)
-    """)
+    code = ("import sys; from emrec.model import EmrecModel; from emrec.recognizer import default_model_path; "
+            "EmrecModel.load(default_model_path()).save(sys.argv[1], format_version=1)")
     subprocess.run([*PYTHON, code, str(out)], cwd=REPO, check=True, timeout=300)
     return out
 

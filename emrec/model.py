@@ -52,13 +52,19 @@ class EmrecModel:
     svms: dict[str, TrainedSVM]
     metadata: dict = field(default_factory=dict)
 
-    def save(self, path: str | os.PathLike) -> Path:
-        """Write the model atomically: a crash leaves the old file (or none), never half a file."""
+    def save(self, path: str | os.PathLike, format_version: int = FORMAT_VERSION) -> Path:
+        """Write the model atomically: a crash leaves the old file (or none), never half a file.
+        format_version 1: as emrec wrote models before version 2 (the estimators alone), for an
+        older emrec to read."""
         import skops.io as sio
 
+        if format_version not in READABLE_VERSIONS:
+            raise ValueError(f"format_version must be one of {READABLE_VERSIONS}, not {format_version!r}")
         path = Path(path)
         metadata = dict(self.metadata)
-        if metadata.get("single_template") is not None and metadata.get("single_template_warp") is None:
+        if format_version == 1:
+            metadata.pop("single_template_warp", None)
+        elif metadata.get("single_template") is not None and metadata.get("single_template_warp") is None:
             # What recognising reads of the shape-free face, so that it needn't triangulate
             # (SciPy); a version 1 model saved again gets it too.
             from .canonical import template_warp
@@ -66,11 +72,11 @@ class EmrecModel:
             metadata["single_template_warp"] = template_warp(np.asarray(metadata["single_template"], np.float64)).to_json()
         body = {
             "format": FORMAT,
-            "format_version": FORMAT_VERSION,
+            "format_version": format_version,
             "metadata": metadata,
             "svms": {
                 name: {**svm.info(), "skops": base64.b64encode(sio.dumps(svm.svc, compression=zipfile.ZIP_DEFLATED)).decode("ascii"),
-                       **({"decision": decisions.to_json(svm.decision)} if svm.decision is not None else {})}
+                       **({"decision": decisions.to_json(svm.decision)} if format_version > 1 and svm.decision is not None else {})}
                 for name, svm in self.svms.items()
             },
         }

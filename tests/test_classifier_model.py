@@ -124,16 +124,15 @@ def test_a_loaded_model_decodes_its_estimators_only_where_asked(small_model):
 
 def test_version_1_files_are_read_and_damaged_arrays_refused(small_model, tmp_path):
     model, path, X = small_model
-
-    def version_1(body):
-        body["format_version"] = 1
-        for entry in body["svms"].values():
-            del entry["decision"]
-
-    old = EmrecModel.load(_rewritten(path, tmp_path, version_1))
+    model.save(tmp_path / "v1.json", format_version=1)  # as emrec wrote models before version 2
+    body = json.loads((tmp_path / "v1.json").read_text())
+    assert body["format_version"] == 1 and not any("decision" in e for e in body["svms"].values())
+    old = EmrecModel.load(tmp_path / "v1.json")
     for name in SVM_NAMES:
         assert old.svms[name]._svc is not None  # read by skops, as version 1 was
         np.testing.assert_array_equal(old.svms[name].predict(X), model.svms[name].predict(X))
+    with pytest.raises(ValueError, match="format_version"):
+        model.save(tmp_path / "v3.json", format_version=3)
 
     def shorter(body):
         arrays = body["svms"]["roi1_angles"]["decision"]["support_vectors"]
@@ -157,14 +156,8 @@ def test_a_version_1_model_saved_again_is_a_whole_version_2_model(tmp_path):
     from emrec.recognizer import default_model_path, sample_image_path
 
     shipped = default_model_path("landmarks")
-
-    def version_1(body):
-        body["format_version"] = 1
-        body["metadata"].pop("single_template_warp")
-        for entry in body["svms"].values():
-            del entry["decision"]
-
-    old = EmrecModel.load(_rewritten(shipped, tmp_path, version_1))
+    EmrecModel.load(shipped).save(tmp_path / "v1.json", format_version=1)
+    old = EmrecModel.load(tmp_path / "v1.json")
     assert "single_template_warp" not in old.metadata
     again = tmp_path / "again.json"
     old.save(again)
