@@ -88,7 +88,8 @@ class TrainedSVM:
         """
         if self.decision is not None:
             return self.decision.scores(X)
-        return self.svc.decision_function(np.atleast_2d(X)).reshape(len(np.atleast_2d(X)), -1)
+        X = np.atleast_2d(X)
+        return self.svc.decision_function(X).reshape(len(X), -1)
 
     def info(self) -> dict:
         if self.decision is not None:  # without decoding the estimator

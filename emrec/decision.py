@@ -130,11 +130,13 @@ class LinearDecision:
 
     def raw(self, X: Any) -> np.ndarray:
         """The classifier's decision_function: (n, n_classes), or (n,) for two classes."""
-        X = _checked_rows(X, self.coef.shape[1]).copy()
+        X = _checked_rows(X, self.coef.shape[1])
+        # New arrays, not in place: the caller's rows stay as given (the same operations as
+        # StandardScaler's in-place ones, so the same values).
         if self.mean is not None:
-            X -= self.mean
+            X = X - self.mean
         if self.scale is not None:
-            X /= self.scale
+            X = X / self.scale
         scores = X @ self.coef.T + self.intercept
         return scores.reshape(-1) if scores.shape[1] == 1 else scores
 
@@ -206,7 +208,7 @@ def from_json(entry: Any) -> Decision:
                 or sv.ndim != 2 or n_support.shape != (n,) or int(n_support.sum()) != len(sv) or (n_support < 0).any()
                 or dual.shape != (n - 1, len(sv)) or intercept.shape != (n * (n - 1) // 2,)):
             raise ValueError("its support vectors, coefficients and intercepts don't fit together")
-        return RBFDecision(classes, sv.astype(np.float64), n_support, dual, intercept, float(gamma))
+        return RBFDecision(classes, np.asarray(sv, np.float64), n_support, dual, intercept, float(gamma))
     mean, scale, coef, intercept = (jsonarrays.from_json(entry.get(k), k) for k in _LINEAR_ARRAYS)
     rows = 1 if n == 2 else n
     if (coef is None or intercept is None or coef.shape[0] != rows or coef.ndim != 2 or intercept.shape != (rows,)
